@@ -1,0 +1,288 @@
+"""Every parameter of the servo as validated frozen dataclasses (paper defaults, SPEC section 7).
+
+One TOML file can override any value: each section of ``FruitservoConfig`` is a TOML table of
+the same name (``[control]``, ``[camera]``, ...). A bad value is refused with a
+``ConfigError`` that names the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+METHODS = ("continuous", "discontinuous", "traditional")
+LENGTH_UNITS = {"mm": 1000.0, "m": 1.0}
+
+
+class ConfigError(ValueError):
+    """A configuration value that is out of range, of the wrong type or unknown."""
+
+    def __init__(self, key: str, value: Any, allowed: str) -> None:
+        super().__init__(f"config {key} = {value!r} is not allowed: {allowed}")
+        self.key, self.value, self.allowed = key, value, allowed
+
+
+@dataclass(frozen=True, slots=True)
+class Range:
+    """Allowed interval of a numeric parameter (inclusive unless told otherwise)."""
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def contains(self, x: float) -> bool:
+        above = x > self.lo if self.lo_open else x >= self.lo
+        below = x < self.hi if self.hi_open else x <= self.hi
+        return math.isfinite(x) and above and below
+
+    def describe(self) -> str:
+        lo = f"{'(' if self.lo_open else '['}{self.lo:g}"
+        hi = f"{self.hi:g}{')' if self.hi_open else ']'}"
+        return f"a finite number in {lo}, {hi}"
+
+
+POSITIVE = Range(0.0, lo_open=True)
+NON_NEGATIVE = Range(0.0)
+FRACTION = Range(0.0, 1.0, lo_open=True)
+
+
+def _p(default: Any, rng: Range | None = None, doc: str = "") -> Any:
+    """A dataclass field with an allowed range and a one-line description (units included)."""
+    return field(default=default, metadata={"range": rng, "doc": doc})
+
+
+class _Validated:
+    """Mixin: checks every field against the type of its default and its range after init."""
+
+    __slots__ = ()
+    _section: ClassVar[str]
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            _check_value(f"{self._section}.{f.name}", getattr(self, f.name), f.default, f.metadata.get("range"))
+        self._check_relations()
+
+    def _check_relations(self) -> None:
+        """Cross-field rules; sections that have some override this."""
+
+
+def _check_value(key: str, value: Any, default: Any, rng: Range | None) -> None:
+    if isinstance(default, tuple):
+        if not isinstance(value, tuple) or len(value) != len(default):
+            raise ConfigError(key, value, f"a list of {len(default)} numbers")
+        for x in value:
+            _check_number(key, x, rng)
+    elif isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(key, value, "true or false")
+    elif isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int) or (rng is not None and not rng.contains(value)):
+            raise ConfigError(key, value, "an integer" + (f", {rng.describe()}" if rng else ""))
+    elif isinstance(default, float):
+        _check_number(key, value, rng)
+    elif isinstance(default, str) and not isinstance(value, str):
+        raise ConfigError(key, value, "a string")
+
+
+def _check_number(key: str, x: Any, rng: Range | None) -> None:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise ConfigError(key, x, rng.describe() if rng else "a number")
+    if rng is not None and not rng.contains(float(x)):
+        raise ConfigError(key, x, rng.describe())
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CameraParams(_Validated):
+    """Pinhole camera (SPEC section 10). Principal point defaults to the image centre."""
+
+    _section: ClassVar[str] = "camera"
+
+    width_px: int = _p(640, Range(16, 16384), "image width, px")
+    height_px: int = _p(480, Range(16, 16384), "image height, px")
+    f_px: float = _p(437.8666, POSITIVE, "focal length, px (both axes)")
+    u0_px: float = _p(320.0, NON_NEGATIVE, "principal point u, px")
+    v0_px: float = _p(240.0, NON_NEGATIVE, "principal point v, px")
+
+    def _check_relations(self) -> None:
+        if self.u0_px >= self.width_px:
+            raise ConfigError("camera.u0_px", self.u0_px, f"inside the image, < width_px = {self.width_px}")
+        if self.v0_px >= self.height_px:
+            raise ConfigError("camera.v0_px", self.v0_px, f"inside the image, < height_px = {self.height_px}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ControlParams(_Validated):
+    """The image-based law (eq. 4, 8, 12) and the stop rule (SPEC sections 3, 5, 11)."""
+
+    _section: ClassVar[str] = "control"
+
+    method: str = _p("continuous", None, f"one of {', '.join(METHODS)}")
+    period_s: float = _p(0.04, Range(0.001, 1.0), "control period, s")
+    kp: tuple[float, float, float] = _p((0.85, 0.82, 0.0), NON_NEGATIVE, "proportional gains on [du, dv, z], 1/s")
+    kd: tuple[float, float, float] = _p((0.05, 0.05, 0.0), NON_NEGATIVE, "derivative gains on [du, dv, z], -")
+    derivative_tau_s: float = _p(0.08, NON_NEGATIVE, "low-pass time constant of the error derivative, s (0 = raw)")
+    approach_gain: float = _p(25.0, POSITIVE, "a of eq. 8, mm/s")
+    z_star_m: float = _p(0.060, POSITIVE, "desired fruit depth z_c*, m")
+    delta_n_px: float = _p(40.0, POSITIVE, "outer edge of the transition zone, px")
+    delta_m_px: float = _p(15.0, POSITIVE, "inner edge of the transition zone, px")
+    actuation_delay_cycles: int = _p(1, Range(0, 10), "periods between a command and its motion; depths are predicted this far ahead")
+    stop_tolerance_m: float = _p(0.0005, NON_NEGATIVE, "stop when z_c <= z_c* + this, m")
+    stall_cycles: int = _p(5, Range(1, 1000), "stop when z_c has not decreased for this many cycles")
+    stall_epsilon_m: float = _p(0.0001, NON_NEGATIVE, "a decrease smaller than this counts as none, m")
+    stall_window_m: float = _p(0.005, NON_NEGATIVE, "the stall rule applies only this close to z_c*, m")
+
+    def _check_relations(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError("control.method", self.method, f"one of {', '.join(METHODS)}")
+        if self.delta_m_px >= self.delta_n_px:
+            raise ConfigError("control.delta_m_px", self.delta_m_px, f"smaller than delta_n_px = {self.delta_n_px}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DepthParams(_Validated):
+    """Radius depth (eq. 7) and the laser Kalman filter (SPEC section 4)."""
+
+    _section: ClassVar[str] = "depth"
+
+    fruit_radius_m: float = _p(0.047, POSITIVE, "mean fruit radius r_a, m")
+    laser_offset_m: tuple[float, float] = _p((0.020, 0.0), Range(-0.2, 0.2), "laser axis (x, y) in the camera frame, m")
+    laser_min_m: float = _p(0.005, NON_NEGATIVE, "shortest valid laser range, m")
+    laser_max_m: float = _p(1.0, POSITIVE, "longest valid laser range, m")
+    laser_sigma_m: float = _p(0.001, POSITIVE, "laser noise standard deviation, m")
+    process_sigma_m_s: float = _p(0.02, NON_NEGATIVE, "fruit motion along z_c per sqrt(s), m/sqrt(s)")
+    gate_sigmas: float = _p(5.0, POSITIVE, "innovation gate in standard deviations")
+    laser_timeout_s: float = _p(0.4, POSITIVE, "approach stage without a laser estimate this long is a sensor fault, s")
+
+    def _check_relations(self) -> None:
+        if self.laser_min_m >= self.laser_max_m:
+            raise ConfigError("depth.laser_min_m", self.laser_min_m, f"smaller than laser_max_m = {self.laser_max_m}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SingularityParams(_Validated):
+    """Dynamic damped least squares (eq. 15-16) and the unit its thresholds are in (SPEC section 6)."""
+
+    _section: ClassVar[str] = "singularity"
+
+    lambda0: float = _p(0.25, NON_NEGATIVE, "largest damping lambda_0, in Jacobian units")
+    w0: float = _p(0.30, POSITIVE, "singular-value threshold w_0, in Jacobian units")
+    jacobian_length_unit: str = _p("mm", None, "length unit of the Jacobian's linear rows: mm or m")
+
+    def _check_relations(self) -> None:
+        if self.jacobian_length_unit not in LENGTH_UNITS:
+            raise ConfigError("singularity.jacobian_length_unit", self.jacobian_length_unit, "'mm' or 'm'")
+
+    @property
+    def length_scale(self) -> float:
+        """Factor from metres to the Jacobian's length unit."""
+        return LENGTH_UNITS[self.jacobian_length_unit]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LimitParams(_Validated):
+    """Joint and supervision limits that every command is held inside."""
+
+    _section: ClassVar[str] = "limits"
+
+    joint_speed_fraction: float = _p(1.0, FRACTION, "share of the arm's joint speed limits the servo may use")
+    joint_accel_rad_s2: float = _p(6.0, POSITIVE, "joint acceleration limit, rad/s^2 (all joints)")
+    joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
+    lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
+    max_duration_s: float = _p(15.0, POSITIVE, "a servo run longer than this times out, s")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class HandEyeParams(_Validated):
+    """Pose of the camera in the flange frame, T_ee_cam (from hand-eye calibration)."""
+
+    _section: ClassVar[str] = "hand_eye"
+
+    xyz_m: tuple[float, float, float] = _p((0.0, 0.0, 0.08), Range(-1.0, 1.0), "camera origin in the flange frame, m")
+    rpy_rad: tuple[float, float, float] = _p((0.0, 0.0, 0.0), Range(-math.pi, math.pi), "camera roll-pitch-yaw in the flange frame, rad")
+
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FruitservoConfig:
+    """All parameters, one section per TOML table."""
+
+    camera: CameraParams = field(default_factory=CameraParams)
+    control: ControlParams = field(default_factory=ControlParams)
+    depth: DepthParams = field(default_factory=DepthParams)
+    singularity: SingularityParams = field(default_factory=SingularityParams)
+    limits: LimitParams = field(default_factory=LimitParams)
+    hand_eye: HandEyeParams = field(default_factory=HandEyeParams)
+
+
+def from_dict(data: dict[str, Any], base: FruitservoConfig | None = None) -> FruitservoConfig:
+    """Override ``base`` (paper defaults) with a nested dict ``{section: {key: value}}``."""
+    base = base or FruitservoConfig()
+    sections = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    for name, table in data.items():
+        if name not in sections:
+            raise ConfigError(name, table, f"a section among {', '.join(sections)}")
+        if not isinstance(table, dict):
+            raise ConfigError(name, table, "a table of keys")
+        current = sections[name]
+        defaults = {f.name: f.default for f in dataclasses.fields(current)}
+        updates = {}
+        for key, value in table.items():
+            if key not in defaults:
+                raise ConfigError(f"{name}.{key}", value, f"a key among {', '.join(sorted(defaults))}")
+            updates[key] = _coerce(value, defaults[key])
+        sections[name] = dataclasses.replace(current, **updates)
+    return FruitservoConfig(**sections)
+
+
+def _coerce(value: Any, default: Any) -> Any:
+    """TOML lists become tuples and integers become floats where the parameter is a float."""
+    if isinstance(value, list):
+        return tuple(_coerce(v, default[0] if isinstance(default, tuple) and default else 0.0) for v in value)
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def load_config(path: str | Path | None = None) -> FruitservoConfig:
+    """Paper defaults, overridden by the TOML file at ``path`` if one is given."""
+    if path is None:
+        return FruitservoConfig()
+    with open(path, "rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(str(path), "<file>", f"valid TOML ({exc})") from exc
+    return from_dict(data)
+
+
+def to_dict(cfg: FruitservoConfig) -> dict[str, dict[str, Any]]:
+    """The resolved configuration as plain TOML-ready tables."""
+    out: dict[str, dict[str, Any]] = {}
+    for section in dataclasses.fields(cfg):
+        params = getattr(cfg, section.name)
+        out[section.name] = {
+            f.name: list(v) if isinstance(v := getattr(params, f.name), tuple) else v
+            for f in dataclasses.fields(params)
+        }
+    return out
+
+
+def describe(cfg: FruitservoConfig) -> list[tuple[str, Any, str]]:
+    """(key, value, description with unit) for every parameter, for ``fruitservo config show``."""
+    rows = []
+    for section in dataclasses.fields(cfg):
+        params = getattr(cfg, section.name)
+        for f in dataclasses.fields(params):
+            rows.append((f"{section.name}.{f.name}", getattr(params, f.name), f.metadata.get("doc", "")))
+    return rows
+
+
+__all__ = [
+    "CameraParams", "ConfigError", "ControlParams", "DepthParams", "FruitservoConfig", "HandEyeParams",
+    "LimitParams", "METHODS", "SingularityParams", "describe", "from_dict", "load_config", "to_dict",
+]

@@ -1,0 +1,83 @@
+"""Joint velocities from a base-frame twist: dynamic damped least squares and joint limits.
+
+SPEC section 6 (paper eq. 15-16). The Jacobian's length unit is explicit: its linear rows and
+the twist's linear part are scaled by ``length_scale`` (1000 for mm) before the singular values
+are compared with w0, because the paper's thresholds fit a Jacobian in mm per rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fruitservo.geometry import Array
+
+
+def damping(sigma_min: float, lambda0: float, w0: float) -> float:
+    """Dynamic damping lambda = lambda0 (1 - s_n / w0) inside the singular region, else 0 (eq. 16)."""
+    if sigma_min >= w0:
+        return 0.0
+    return lambda0 * (1.0 - max(sigma_min, 0.0) / w0)
+
+
+@dataclass(frozen=True, slots=True)
+class DlsSolution:
+    """Joint velocities (rad/s) with the smallest singular value and the damping used."""
+
+    qd_rad_s: Array
+    sigma_min: float
+    lam: float
+
+
+def dls_joint_velocity(J_base: Array, twist_base: Array, lambda0: float, w0: float, length_scale: float) -> DlsSolution:
+    """qdot = (J^T J + lambda^2 I)^-1 J^T [v_B; w_B] with lambda from eq. 16 (paper eq. 15).
+
+    ``J_base`` is 6 x n with linear rows first in m/rad; ``twist_base`` is [v (m/s), w (rad/s)].
+    Computed through the SVD, qdot = V diag(s / (s^2 + lambda^2)) U^T x, which is the plain
+    inverse (eq. 6) when lambda = 0 and stays bounded at an exact singularity.
+    """
+    scale = np.array([length_scale] * 3 + [1.0] * 3)
+    J = J_base * scale[:, None]
+    x = np.asarray(twist_base, dtype=float) * scale
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    sigma_min = float(s[-1])
+    lam = damping(sigma_min, lambda0, w0)
+    denominator = s**2 + lam**2
+    gains = np.divide(s, denominator, out=np.zeros_like(s), where=denominator > 0.0)
+    qd = Vt.T @ (gains * (U.T @ x))
+    return DlsSolution(qd, sigma_min, lam)
+
+
+def limit_joint_velocity(qd_wanted: Array, qd_previous: Array, qd_max: Array, accel_max: float, dt_s: float) -> Array:
+    """Hold a joint-velocity command inside speed and acceleration limits (rad/s).
+
+    First the whole vector is scaled to the speed limits (direction kept). Then the largest scale
+    ``k`` in [0, 1] with ``|k qd - qd_previous| <= accel_max dt`` for every joint is used, which
+    keeps the direction of motion. When no such ``k`` exists (reversing, or braking harder than
+    allowed) the command moves from ``qd_previous`` towards the wanted one by the largest fraction
+    of the change that the acceleration limit allows (the direction of the change is kept).
+    """
+    qd = np.asarray(qd_wanted, dtype=float)
+    speed_ratio = np.max(np.abs(qd) / qd_max)
+    if speed_ratio > 1.0:
+        qd = qd / speed_ratio
+    step = accel_max * dt_s
+    lo, hi = 0.0, 1.0
+    for target, prev in zip(qd, qd_previous, strict=True):
+        if target == 0.0:
+            if abs(prev) > step:
+                lo, hi = 1.0, 0.0
+            continue
+        a, b = sorted(((prev - step) / target, (prev + step) / target))
+        lo, hi = max(lo, a), min(hi, b)
+    if lo <= hi:
+        return hi * qd
+    change = qd - qd_previous
+    fraction = min(1.0, step / float(np.max(np.abs(change))))
+    return qd_previous + fraction * change
+
+
+def decelerate(qd_previous: Array, accel_max: float, dt_s: float) -> Array:
+    """One step of braking towards rest inside the acceleration limit, along the current direction."""
+    return limit_joint_velocity(np.zeros_like(qd_previous), qd_previous, np.full_like(qd_previous, np.inf), accel_max, dt_s)

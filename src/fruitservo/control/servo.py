@@ -1,0 +1,271 @@
+"""``Servo.step``: one control cycle of the continuous two-stage visual servo.
+
+From what the sensors say (a fruit observation or none, a laser range or none, joint angles and
+a time stamp) it returns a joint-velocity command and a telemetry record. It never knows whether
+it drives a simulated arm or a real one. Whatever the input, the command is finite and inside
+the arm's speed and acceleration limits; on a fault, or once the goal is reached, it brakes to
+rest inside the acceleration limit and says why through ``Status``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fruitservo.config import FruitservoConfig
+from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
+from fruitservo.control.ibvs import filtered_derivative, image_error, pd_camera_velocity
+from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
+from fruitservo.estimation.depth import laser_centre_depth, radius_depth
+from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
+from fruitservo.geometry import Array, T_from_xyz_rpy, invert_T
+from fruitservo.robot.arm import Arm
+
+NAN = math.nan
+
+
+class Status(enum.StrEnum):
+    """Why the servo is (or stopped) moving. Everything but RUNNING is final until ``reset``."""
+
+    RUNNING = "running"
+    REACHED = "reached"
+    TARGET_LOST = "target lost"
+    SENSOR_FAULT = "sensor fault"
+    LIMIT = "limit"
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True, slots=True)
+class FruitObservation:
+    """The locked fruit in the image: centre (u, v) and radius r in pixels, fit quality in [0, 1]."""
+
+    u_px: float
+    v_px: float
+    r_px: float
+    quality: float = 1.0
+
+    def is_valid(self) -> bool:
+        """Finite centre and a positive finite radius."""
+        return all(math.isfinite(x) for x in (self.u_px, self.v_px, self.r_px)) and self.r_px > 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """One cycle's record. Depths in m, speeds in m/s, pixels in px; NaN where not computed."""
+
+    t_s: float
+    status: Status
+    detail: str
+    stage: Stage | None = None
+    du_px: float = NAN
+    dv_px: float = NAN
+    e_px: float = NAN
+    r_px: float = NAN
+    z_radius_m: float = NAN
+    z_laser_raw_m: float = NAN
+    z_laser_m: float = NAN
+    z_m: float = NAN            # depth the law used, predicted to when the command acts
+    weight: float = NAN
+    v_z_radius_m_s: float = NAN
+    v_z_laser_m_s: float = NAN
+    laser_refusal: Refusal = Refusal.MISSING
+    v_cam_m_s: tuple[float, float, float] = (NAN, NAN, NAN)      # the law's camera velocity (eq. 4, 8)
+    v_cam_cmd_m_s: tuple[float, float, float] = (NAN, NAN, NAN)  # what the limited joint command gives
+    qd_rad_s: tuple[float, ...] = ()
+    sigma_min: float = NAN
+    lam: float = NAN
+
+
+@dataclass(slots=True)
+class _ErrorMemory:
+    """PD derivative memory: last image error s~ (px), its filtered rate (px/s) and stamp (s)."""
+
+    error_px: Array | None = None
+    rate_px_s: Array = field(default_factory=lambda: np.zeros(2))
+    t_s: float = NAN
+
+
+@dataclass(slots=True)
+class _Supervision:
+    """Run bookkeeping: start, last sighting and laser, stall detection, final status."""
+
+    t_start_s: float = NAN
+    t_last_seen_s: float = NAN
+    t_laser_missing_since_s: float = NAN
+    z_best_m: float = math.inf
+    stall_count: int = 0
+    status: Status = Status.RUNNING
+    detail: str = ""
+
+
+class Servo:
+    """The paper's servo loop around one arm model and one configuration."""
+
+    def __init__(self, arm: Arm, cfg: FruitservoConfig) -> None:
+        self.arm, self.cfg = arm, cfg
+        self.method = Method(cfg.control.method)
+        self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+        self._qd_max = arm.limits.qd_max_rad_s * cfg.limits.joint_speed_fraction
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: a new pick starts from rest."""
+        d = self.cfg.depth
+        self._laser = LaserDepthFilter(d.laser_sigma_m, d.process_sigma_m_s, d.gate_sigmas)
+        self._memory = _ErrorMemory()
+        self._sup = _Supervision()
+        self._qd = np.zeros(self.arm.n_joints)
+        self._t_prev_s = NAN
+        self._T_base_cam_prev: Array | None = None
+
+    @property
+    def status(self) -> Status:
+        """Current status (RUNNING until the run ends)."""
+        return self._sup.status
+
+    @property
+    def last_command(self) -> Array:
+        """The last joint-velocity command, rad/s."""
+        return self._qd.copy()
+
+    def step(
+        self, observation: FruitObservation | None, laser_range_m: float | None, q_rad: Array, t_s: float
+    ) -> tuple[Array, Telemetry]:
+        """One control cycle: the joint-velocity command (rad/s) and its telemetry."""
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (self.arm.n_joints,) or not np.all(np.isfinite(q)):
+            return self._brake(t_s, Status.SENSOR_FAULT, "joint state missing or not finite")
+        if not math.isfinite(t_s) or (math.isfinite(self._t_prev_s) and t_s <= self._t_prev_s):
+            return self._brake(t_s, Status.SENSOR_FAULT, "time stamp not finite or not increasing")
+        dt = t_s - self._t_prev_s if math.isfinite(self._t_prev_s) else self.cfg.control.period_s
+        self._t_prev_s = t_s
+        if math.isnan(self._sup.t_start_s):
+            self._sup.t_start_s = self._sup.t_last_seen_s = t_s
+
+        T_base_cam = self.arm.T_base_ee(q) @ self.T_ee_cam
+        advance = 0.0 if self._T_base_cam_prev is None else float((invert_T(self._T_base_cam_prev) @ T_base_cam)[2, 3])
+        self._T_base_cam_prev = T_base_cam
+        self._laser.predict(advance, dt)
+
+        if self._sup.status is not Status.RUNNING:
+            return self._brake(t_s, self._sup.status, self._sup.detail)
+        if t_s - self._sup.t_start_s > self.cfg.limits.max_duration_s:
+            return self._brake(t_s, Status.TIMEOUT, f"no arrival within {self.cfg.limits.max_duration_s:g} s")
+        joint = self._joint_near_limit(q)
+        if joint is not None:
+            return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin")
+        if observation is None or not observation.is_valid():
+            if t_s - self._sup.t_last_seen_s > self.cfg.limits.lost_timeout_s:
+                return self._brake(t_s, Status.TARGET_LOST, f"no fruit seen for {t_s - self._sup.t_last_seen_s:.2f} s")
+            self._memory = _ErrorMemory()
+            return self._brake(t_s, Status.RUNNING, "target not seen: slowing down")
+        self._sup.t_last_seen_s = t_s
+        return self._servo(observation, laser_range_m, q, t_s, T_base_cam)
+
+    def _servo(
+        self, obs: FruitObservation, laser_range_m: float | None, q: Array, t_s: float, T_base_cam: Array
+    ) -> tuple[Array, Telemetry]:
+        cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
+        du, dv = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px
+        e = image_error(du, dv)
+        z_radius = radius_depth(obs.r_px, cam.f_px, dep.fruit_radius_m)
+
+        z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius)
+        # The arm executes each command one period late: the command already sent will still carry
+        # the camera this far along z_c, so both depths are taken at the time this one acts.
+        J = self.arm.jacobian_base(q, self.T_ee_cam[:3, 3])
+        R_base_cam = T_base_cam[:3, :3]
+        lead = ctl.actuation_delay_cycles * ctl.period_s * float((R_base_cam.T @ (J[:3] @ self._qd))[2])
+        z_laser = None if self._laser.z_m is None else self._laser.z_m - lead
+        plan = plan_depth_and_speed(
+            self.method, e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
+        )
+        record = dict(
+            stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=obs.r_px, z_radius_m=z_radius,
+            z_laser_raw_m=z_laser_raw, z_laser_m=NAN if self._laser.z_m is None else self._laser.z_m,
+            z_m=plan.z_m, weight=plan.weight, laser_refusal=refusal,
+            v_z_radius_m_s=NAN if plan.v_z_radius_m_s is None else plan.v_z_radius_m_s,
+            v_z_laser_m_s=NAN if plan.v_z_laser_m_s is None else plan.v_z_laser_m_s,
+        )
+        if plan.laser_missing and plan.stage is Stage.APPROACH:
+            if math.isnan(self._sup.t_laser_missing_since_s):
+                self._sup.t_laser_missing_since_s = t_s
+            if t_s - self._sup.t_laser_missing_since_s > dep.laser_timeout_s:
+                return self._brake(t_s, Status.SENSOR_FAULT, f"no laser depth for {dep.laser_timeout_s:g} s while approaching", record)
+        else:
+            self._sup.t_laser_missing_since_s = NAN
+        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing)
+        if arrival:
+            return self._brake(t_s, Status.REACHED, arrival, record)
+
+        error = np.array([-du, -dv])
+        rate = self._error_rate(error, t_s)
+        v_cam = pd_camera_velocity(error, rate, plan.z_m, plan.v_z_m_s, cam.f_px, ctl.kp, ctl.kd, du, dv)
+        twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
+        sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
+        qd = limit_joint_velocity(sol.qd_rad_s, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
+        if not np.all(np.isfinite(qd)):
+            return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
+        self._qd = qd
+        return qd.copy(), Telemetry(
+            t_s, Status.RUNNING, "", v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
+            sigma_min=sol.sigma_min, lam=sol.lam, **record,
+        )
+
+    def _fold_in_laser(self, range_m: float | None, du: float, dv: float, e: float, z_radius: float) -> tuple[float, Refusal]:
+        """Convert a laser range to a centre depth and update the filter; (depth or NaN, refusal)."""
+        dep, ctl, cam = self.cfg.depth, self.cfg.control, self.cfg.camera
+        if range_m is None:
+            return NAN, Refusal.MISSING
+        if not math.isfinite(range_m):
+            return NAN, Refusal.NOT_FINITE
+        if not dep.laser_min_m <= range_m <= dep.laser_max_m:
+            return NAN, Refusal.OUT_OF_RANGE
+        if e > ctl.delta_n_px:
+            return NAN, Refusal.OFF_FRUIT
+        z_guess = self._laser.z_m if self._laser.z_m is not None else z_radius
+        z = laser_centre_depth(range_m, du, dv, z_guess, cam.f_px, dep.laser_offset_m, dep.fruit_radius_m)
+        if z is None:
+            return NAN, Refusal.OFF_FRUIT
+        return z, self._laser.update(z)
+
+    def _arrival(self, stage: Stage, z_m: float, laser_missing: bool) -> str:
+        """The stop rule of SPEC section 11: within tolerance of z*, or depth no longer falling near it."""
+        ctl, sup = self.cfg.control, self._sup
+        if stage is not Stage.APPROACH or laser_missing:
+            return ""
+        if z_m <= ctl.z_star_m + ctl.stop_tolerance_m:
+            return f"depth within {ctl.stop_tolerance_m * 1000:g} mm of z*"
+        if z_m < sup.z_best_m - ctl.stall_epsilon_m:
+            sup.z_best_m, sup.stall_count = z_m, 0
+        else:
+            sup.stall_count += 1
+        if sup.stall_count >= ctl.stall_cycles and z_m <= ctl.z_star_m + ctl.stall_window_m:
+            return f"depth stopped falling for {ctl.stall_cycles} cycles"
+        return ""
+
+    def _error_rate(self, error: Array, t_s: float) -> Array:
+        mem = self._memory
+        if mem.error_px is None:
+            rate = np.zeros(2)
+        else:
+            rate = filtered_derivative(mem.error_px, mem.rate_px_s, error, t_s - mem.t_s, self.cfg.control.derivative_tau_s)
+        self._memory = _ErrorMemory(error, rate, t_s)
+        return rate
+
+    def _joint_near_limit(self, q: Array) -> int | None:
+        """First joint whose braking distance at the current command reaches its position margin."""
+        lim, margin = self.arm.limits, self.cfg.limits.joint_margin_rad
+        stop_at = q + np.sign(self._qd) * self._qd**2 / (2.0 * self.cfg.limits.joint_accel_rad_s2)
+        bad = np.flatnonzero((stop_at < lim.q_min_rad + margin) | (stop_at > lim.q_max_rad - margin))
+        return int(bad[0]) if bad.size else None
+
+    def _brake(self, t_s: float, status: Status, detail: str, record: dict | None = None) -> tuple[Array, Telemetry]:
+        """Brake towards rest inside the acceleration limit; a final status sticks until reset."""
+        if status is not Status.RUNNING and self._sup.status is Status.RUNNING:
+            self._sup.status, self._sup.detail = status, detail
+        self._qd = decelerate(self._qd, self.cfg.limits.joint_accel_rad_s2, self.cfg.control.period_s)
+        return self._qd.copy(), Telemetry(t_s, status, detail, qd_rad_s=tuple(self._qd), **(record or {}))

@@ -1,0 +1,75 @@
+"""Scores of one trial: times, final positioning error (SPEC section 8), orientation drift, peaks."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fruitservo.config import FruitservoConfig
+from fruitservo.control.servo import Status
+from fruitservo.control.stages import Stage
+from fruitservo.geometry import matrix_to_rpy
+from fruitservo.loop import TrialRecord
+
+SUCCESS_ERROR_M = 0.005  # a pick counts as a success when it reached z* with a combined error under this
+
+
+@dataclass(frozen=True, slots=True)
+class TrialSummary:
+    """One trial's figures. Times in s, positions and errors in mm, drift in rad, speeds in rad/s."""
+
+    status: str
+    detail: str
+    success: bool
+    motion_time_s: float
+    alignment_time_s: float
+    approach_time_s: float
+    final_x_mm: float
+    final_y_mm: float
+    final_z_mm: float
+    error_x_mm: float
+    error_y_mm: float
+    error_z_mm: float
+    error_mm: float
+    drift_roll_rad: float
+    drift_pitch_rad: float
+    drift_yaw_rad: float
+    peak_joint_speed_rad_s: float
+    min_sigma: float
+    cycles: int
+
+    def as_dict(self) -> dict:
+        """Plain dict for JSON."""
+        return asdict(self)
+
+
+def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
+    """Figures of SPEC section 8 from a recorded trial.
+
+    Motion time runs from the first cycle to the cycle at which the servo declared its end;
+    alignment time to the first cycle in the approach stage. The final position is the fruit
+    centre in the camera frame once the arm is at rest; the error is that minus (0, 0, z*).
+    """
+    tel = record.telemetry
+    t0 = tel[0].t_s
+    end = next((x for x in tel if x.status is not Status.RUNNING), tel[-1])
+    approach = next((x for x in tel if x.stage is Stage.APPROACH), None)
+    motion = end.t_s - t0
+    alignment = (approach.t_s - t0) if approach is not None else float("nan")
+    final = record.final_fruit_cam_m * 1000.0
+    error = final - np.array([0.0, 0.0, cfg.control.z_star_m * 1000.0])
+    drift = matrix_to_rpy(record.T_world_cam[0][:3, :3].T @ record.final_T_world_cam[:3, :3])
+    qd = np.array([x.qd_rad_s for x in tel])
+    sigmas = [x.sigma_min for x in tel if np.isfinite(x.sigma_min)]
+    combined = float(np.linalg.norm(error))
+    return TrialSummary(
+        status=str(end.status), detail=end.detail,
+        success=end.status is Status.REACHED and combined <= SUCCESS_ERROR_M * 1000.0,
+        motion_time_s=motion, alignment_time_s=alignment, approach_time_s=motion - alignment,
+        final_x_mm=float(final[0]), final_y_mm=float(final[1]), final_z_mm=float(final[2]),
+        error_x_mm=float(error[0]), error_y_mm=float(error[1]), error_z_mm=float(error[2]), error_mm=combined,
+        drift_roll_rad=float(drift[0]), drift_pitch_rad=float(drift[1]), drift_yaw_rad=float(drift[2]),
+        peak_joint_speed_rad_s=float(np.max(np.abs(qd))), min_sigma=float(min(sigmas)) if sigmas else float("nan"),
+        cycles=len(tel),
+    )

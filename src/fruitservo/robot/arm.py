@@ -1,0 +1,113 @@
+"""Arm kinematics from a URDF through Pinocchio: forward kinematics, base-frame Jacobian, limits."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from fruitservo.geometry import Array, skew
+
+BUILTIN_ARMS = ("jaka_zu3", "ur5e")
+_EE_FRAME_NAMES = ("flange", "tool0", "ee_link")
+
+
+class ArmModelError(ValueError):
+    """A URDF that cannot serve as a 6-DOF servo arm."""
+
+
+@dataclass(frozen=True, slots=True)
+class ArmLimits:
+    """Joint position (rad) and speed (rad/s) limits, one entry per joint."""
+
+    q_min_rad: Array
+    q_max_rad: Array
+    qd_max_rad_s: Array
+
+
+class Arm:
+    """A serial arm: an immutable Pinocchio model and its own scratch data.
+
+    Not thread-safe (the scratch data is shared by the calls); give each worker its own ``Arm``.
+    """
+
+    def __init__(self, urdf_path: str | Path, ee_frame: str | None = None) -> None:
+        path = Path(urdf_path)
+        if not path.is_file():
+            raise ArmModelError(f"no URDF file at {path}")
+        try:
+            self._model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError) as exc:
+            raise ArmModelError(f"{path} is not a readable URDF: {exc}") from exc
+        if self._model.nq != 6 or self._model.nv != 6:
+            raise ArmModelError(f"{path}: the servo needs 6 revolute joints, the model has nq={self._model.nq}")
+        self._data = self._model.createData()
+        self.name = self._model.name
+        self.urdf_path = path
+        self.ee_frame = ee_frame or _default_ee_frame(self._model)
+        if not self._model.existFrame(self.ee_frame):
+            raise ArmModelError(f"{path}: no frame named {self.ee_frame!r}")
+        self._ee_id = self._model.getFrameId(self.ee_frame)
+        self.joint_names = tuple(self._model.names[1:])
+        speed = np.array(self._model.velocityLimit, dtype=float)
+        if not np.all(np.isfinite(speed)) or np.any(speed <= 0):
+            raise ArmModelError(f"{path}: every joint needs a positive velocity limit, got {speed}")
+        self.limits = ArmLimits(
+            q_min_rad=np.array(self._model.lowerPositionLimit, dtype=float),
+            q_max_rad=np.array(self._model.upperPositionLimit, dtype=float),
+            qd_max_rad_s=speed,
+        )
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints (always 6)."""
+        return int(self._model.nq)
+
+    def T_base_ee(self, q_rad: Array) -> Array:
+        """Pose of the end-effector (flange) frame in the base frame, 4 x 4 (m)."""
+        pin.framesForwardKinematics(self._model, self._data, np.asarray(q_rad, dtype=float))
+        return np.array(self._data.oMf[self._ee_id].homogeneous)
+
+    def jacobian_base(self, q_rad: Array, p_ee_m: Array | None = None) -> Array:
+        """6 x n Jacobian in the base frame, linear rows first (m/rad, then rad/rad).
+
+        It maps joint speeds to the velocity of the point ``p_ee_m`` (given in the flange frame,
+        the flange origin by default) and the angular velocity of the flange, both expressed
+        in the base frame.
+        """
+        q = np.asarray(q_rad, dtype=float)
+        J = np.array(
+            pin.computeFrameJacobian(self._model, self._data, q, self._ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        )
+        if p_ee_m is not None:
+            R_base_ee = self._data.oMf[self._ee_id].rotation
+            offset_base = R_base_ee @ np.asarray(p_ee_m, dtype=float)
+            J[:3] -= skew(offset_base) @ J[3:]
+        return J
+
+
+def _default_ee_frame(model: pin.Model) -> str:
+    """The flange-like frame if the URDF names one, else the last link of the chain."""
+    names = [f.name for f in model.frames]
+    for candidate in _EE_FRAME_NAMES:
+        if candidate in names:
+            return candidate
+    bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+    return bodies[-1]
+
+
+def builtin_urdf(name: str) -> Path:
+    """Path of a URDF shipped with the package (``jaka_zu3`` or ``ur5e``)."""
+    if name not in BUILTIN_ARMS:
+        raise ArmModelError(f"unknown arm {name!r}: one of {', '.join(BUILTIN_ARMS)} or a path to a .urdf file")
+    return Path(str(resources.files("fruitservo.robot") / "models" / f"{name}.urdf"))
+
+
+def load_arm(name_or_path: str | Path, ee_frame: str | None = None) -> Arm:
+    """Load a built-in arm by name (``jaka_zu3``, ``ur5e``) or any 6-DOF URDF by path."""
+    if isinstance(name_or_path, str) and name_or_path in BUILTIN_ARMS:
+        return Arm(builtin_urdf(name_or_path), ee_frame)
+    return Arm(Path(name_or_path), ee_frame)

@@ -1,0 +1,123 @@
+"""Point simulator: the fast closed-loop engine for tests and campaigns.
+
+A spherical fruit fixed in the world; the arm integrates the commanded joint velocities with one
+control period of delay (a command computed at cycle k moves the arm during cycle k + 1); the
+camera sees the sphere analytically; the laser measures the distance along its beam to the
+sphere's surface. Randomness comes from the caller's seeded generator only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fruitservo.config import FruitservoConfig
+from fruitservo.control.servo import FruitObservation
+from fruitservo.geometry import Array, T_from_xyz_rpy, invert_T, transform_point
+from fruitservo.robot.arm import Arm
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PointSensorNoise:
+    """Sensor imperfections of the point engine (all off by default)."""
+
+    pixel_sigma_px: float = 0.0      # Gaussian noise on u, v
+    radius_sigma_px: float = 0.0     # Gaussian noise on r
+    laser_sigma_m: float = 0.0       # Gaussian noise on the range
+    laser_dropout: float = 0.0       # probability that a reading is missing
+    laser_max_m: float = 2.0         # no return beyond this
+    laser_background_m: float | None = None  # what a beam that misses the fruit reads (None: nothing)
+
+
+@dataclass(frozen=True, slots=True)
+class SensorFrame:
+    """What the sensors give at one instant, plus the ground truth for scoring."""
+
+    t_s: float
+    observation: FruitObservation | None
+    laser_range_m: float | None
+    q_rad: Array
+    fruit_cam_m: Array  # ground truth: fruit centre in the camera frame
+
+
+def project_sphere(c_cam_m: Array, radius_m: float, f_px: float, u0_px: float, v0_px: float) -> tuple[float, float, float] | None:
+    """Image centre (u, v) and apparent radius r of a sphere, px; ``None`` behind or around the camera.
+
+    The radius is that of the sphere's tangent cone, f tan(asin(R / D)) = f R / sqrt(D^2 - R^2),
+    D being the distance to the centre: the size a camera really sees, which eq. 7 approximates.
+    """
+    x, y, z = (float(a) for a in c_cam_m)
+    d_sq = x * x + y * y + z * z
+    if z <= radius_m or d_sq <= radius_m * radius_m:
+        return None
+    return f_px * x / z + u0_px, f_px * y / z + v0_px, f_px * radius_m / math.sqrt(d_sq - radius_m * radius_m)
+
+
+def laser_range_to_sphere(c_cam_m: Array, radius_m: float, laser_offset_m: tuple[float, float]) -> float | None:
+    """Distance along a beam parallel to z_c through ``laser_offset_m`` to the sphere's surface, m."""
+    dx, dy = float(c_cam_m[0]) - laser_offset_m[0], float(c_cam_m[1]) - laser_offset_m[1]
+    rho_sq = dx * dx + dy * dy
+    if rho_sq >= radius_m * radius_m:
+        return None
+    distance = float(c_cam_m[2]) - math.sqrt(radius_m * radius_m - rho_sq)
+    return distance if distance > 0.0 else None
+
+
+class PointSim:
+    """Closed-loop point engine around one arm, one fruit and one seeded generator."""
+
+    def __init__(
+        self, arm: Arm, cfg: FruitservoConfig, q0_rad: Array, fruit_world_m: Array, fruit_radius_m: float,
+        noise: PointSensorNoise, rng: np.random.Generator,
+    ) -> None:
+        self.arm, self.cfg, self.noise, self.rng = arm, cfg, noise, rng
+        self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+        self.fruit_world_m = np.asarray(fruit_world_m, dtype=float)
+        self.fruit_radius_m = fruit_radius_m
+        self.q = np.asarray(q0_rad, dtype=float).copy()
+        self.t_s = 0.0
+        self._qd_pending = np.zeros(arm.n_joints)
+
+    def T_world_cam(self) -> Array:
+        """Camera pose in the world (the arm base is the world here)."""
+        return self.arm.T_base_ee(self.q) @ self.T_ee_cam
+
+    def sense(self) -> SensorFrame:
+        """Camera observation, laser range and joint angles now, with the truth."""
+        cam = self.cfg.camera
+        c_cam = transform_point(invert_T(self.T_world_cam()), self.fruit_world_m)
+        observation = None
+        projected = project_sphere(c_cam, self.fruit_radius_m, cam.f_px, cam.u0_px, cam.v0_px)
+        if projected is not None:
+            u, v, r = projected
+            u += self.noise.pixel_sigma_px * self.rng.standard_normal()
+            v += self.noise.pixel_sigma_px * self.rng.standard_normal()
+            r += self.noise.radius_sigma_px * self.rng.standard_normal()
+            if 0.0 <= u < cam.width_px and 0.0 <= v < cam.height_px and r > 0.0:
+                observation = FruitObservation(u, v, r)
+        return SensorFrame(self.t_s, observation, self._laser(c_cam), self.q.copy(), c_cam)
+
+    def _laser(self, c_cam: Array) -> float | None:
+        n = self.noise
+        distance = laser_range_to_sphere(c_cam, self.fruit_radius_m, self.cfg.depth.laser_offset_m)
+        if distance is None:
+            distance = n.laser_background_m
+        dropped = n.laser_dropout > 0.0 and self.rng.random() < n.laser_dropout
+        if distance is None or dropped:
+            return None
+        distance += n.laser_sigma_m * self.rng.standard_normal()
+        return distance if 0.0 < distance <= n.laser_max_m else None
+
+    def apply(self, qd_command_rad_s: Array) -> None:
+        """Send a command: the arm moves one period on the previous command, then takes this one."""
+        dt = self.cfg.control.period_s
+        self.q = self.q + self._qd_pending * dt
+        self._qd_pending = np.asarray(qd_command_rad_s, dtype=float).copy()
+        self.t_s += dt
+
+    @property
+    def at_rest(self) -> bool:
+        """True when the arm has no motion left to execute."""
+        return not np.any(self._qd_pending)
