@@ -63,19 +63,20 @@ def limit_joint_velocity(qd_wanted: Array, qd_previous: Array, qd_max: Array, ac
     if speed_ratio > 1.0:
         qd = qd / speed_ratio
     step = accel_max * dt_s
-    lo, hi = 0.0, 1.0
-    for target, prev in zip(qd, qd_previous, strict=True):
-        if target == 0.0:
-            if abs(prev) > step:
-                lo, hi = 1.0, 0.0
-            continue
-        a, b = sorted(((prev - step) / target, (prev + step) / target))
-        lo, hi = max(lo, a), min(hi, b)
-    if lo <= hi:
-        return hi * qd
+    moving = np.abs(qd) > 1e-12  # joints that barely move impose only |previous| <= step
+    if np.all(np.abs(qd_previous[~moving]) <= step):
+        # Per joint, k qd stays within step of qd_previous for k between these two bounds.
+        a = (qd_previous[moving] - step) / qd[moving]
+        b = (qd_previous[moving] + step) / qd[moving]
+        lo = max(0.0, float(np.max(np.minimum(a, b), initial=0.0)))
+        hi = min(1.0, float(np.min(np.maximum(a, b), initial=1.0)))
+        if lo <= hi:
+            return hi * qd
     change = qd - qd_previous
-    fraction = min(1.0, step / float(np.max(np.abs(change))))
-    return qd_previous + fraction * change
+    largest = float(np.max(np.abs(change)))
+    if largest <= step * (1.0 + 1e-9):  # within rounding of the limit: arrive exactly
+        return qd
+    return qd_previous + (step / largest) * change
 
 
 def decelerate(qd_previous: Array, accel_max: float, dt_s: float) -> Array:

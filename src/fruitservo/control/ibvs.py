@@ -41,14 +41,14 @@ def pd_camera_velocity(
     from eq. 8 (the z gains of Kp and Kd are zero in the paper), and solving the full system
     makes v_x, v_y cancel the image drift that this approach causes (the du/z, dv/z terms).
     """
-    desired_rate = np.array(
-        [
-            kp[0] * error_px[0] + kd[0] * error_rate_px_s[0],
-            kp[1] * error_px[1] + kd[1] * error_rate_px_s[1],
-            v_z_m_s,
-        ]
-    )
-    return np.linalg.solve(interaction_matrix(du_px, dv_px, z_m, f_px), desired_rate)
+    rate_u = kp[0] * error_px[0] + kd[0] * error_rate_px_s[0]
+    rate_v = kp[1] * error_px[1] + kd[1] * error_rate_px_s[1]
+    # L is triangular: back-substitution gives L^-1 [rate_u, rate_v, v_z] exactly.
+    return np.array([
+        -(z_m / f_px) * (rate_u - du_px / z_m * v_z_m_s),
+        -(z_m / f_px) * (rate_v - dv_px / z_m * v_z_m_s),
+        v_z_m_s,
+    ])
 
 
 def approach_speed(z_m: float, z_star_m: float, gain_mm_s: float) -> float:

@@ -21,7 +21,7 @@ from fruitservo.control.ibvs import filtered_derivative, image_error, pd_camera_
 from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
-from fruitservo.geometry import Array, T_from_xyz_rpy, invert_T
+from fruitservo.geometry import Array, T_from_xyz_rpy
 from fruitservo.robot.arm import Arm
 
 NAN = math.nan
@@ -145,13 +145,15 @@ class Servo:
         if math.isnan(self._sup.t_start_s):
             self._sup.t_start_s = self._sup.t_last_seen_s = t_s
 
-        T_base_cam = self.arm.T_base_ee(q) @ self.T_ee_cam
-        advance = 0.0 if self._T_base_cam_prev is None else float((invert_T(self._T_base_cam_prev) @ T_base_cam)[2, 3])
+        T_base_ee, J = self.arm.kinematics(q, self.T_ee_cam[:3, 3])
+        T_base_cam = T_base_ee @ self.T_ee_cam
+        prev = self._T_base_cam_prev
+        advance = 0.0 if prev is None else float(prev[:3, 2] @ (T_base_cam[:3, 3] - prev[:3, 3]))
         self._T_base_cam_prev = T_base_cam
         self._laser.predict(advance, dt)
 
         if self._sup.status is not Status.RUNNING:
-            return self._brake(t_s, self._sup.status, self._sup.detail)
+            return self._brake(t_s, Status.RUNNING, "")
         if t_s - self._sup.t_start_s > self.cfg.limits.max_duration_s:
             return self._brake(t_s, Status.TIMEOUT, f"no arrival within {self.cfg.limits.max_duration_s:g} s")
         joint = self._joint_near_limit(q)
@@ -163,10 +165,10 @@ class Servo:
             self._memory = _ErrorMemory()
             return self._brake(t_s, Status.RUNNING, "target not seen: slowing down")
         self._sup.t_last_seen_s = t_s
-        return self._servo(observation, laser_range_m, q, t_s, T_base_cam)
+        return self._servo(observation, laser_range_m, t_s, T_base_cam, J)
 
     def _servo(
-        self, obs: FruitObservation, laser_range_m: float | None, q: Array, t_s: float, T_base_cam: Array
+        self, obs: FruitObservation, laser_range_m: float | None, t_s: float, T_base_cam: Array, J: Array
     ) -> tuple[Array, Telemetry]:
         cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
         du, dv = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px
@@ -176,7 +178,6 @@ class Servo:
         z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius)
         # The arm executes each command one period late: the command already sent will still carry
         # the camera this far along z_c, so both depths are taken at the time this one acts.
-        J = self.arm.jacobian_base(q, self.T_ee_cam[:3, 3])
         R_base_cam = T_base_cam[:3, :3]
         lead = ctl.actuation_delay_cycles * ctl.period_s * float((R_base_cam.T @ (J[:3] @ self._qd))[2])
         z_laser = None if self._laser.z_m is None else self._laser.z_m - lead
@@ -267,5 +268,7 @@ class Servo:
         """Brake towards rest inside the acceleration limit; a final status sticks until reset."""
         if status is not Status.RUNNING and self._sup.status is Status.RUNNING:
             self._sup.status, self._sup.detail = status, detail
+        if self._sup.status is not Status.RUNNING:  # the first reason to stop is the one reported
+            status, detail = self._sup.status, self._sup.detail
         self._qd = decelerate(self._qd, self.cfg.limits.joint_accel_rad_s2, self.cfg.control.period_s)
         return self._qd.copy(), Telemetry(t_s, status, detail, qd_rad_s=tuple(self._qd), **(record or {}))

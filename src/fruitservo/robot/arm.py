@@ -78,15 +78,18 @@ class Arm:
         the flange origin by default) and the angular velocity of the flange, both expressed
         in the base frame.
         """
+        return self.kinematics(q_rad, p_ee_m)[1]
+
+    def kinematics(self, q_rad: Array, p_ee_m: Array | None = None) -> tuple[Array, Array]:
+        """``(T_base_ee, J_base)`` from one pass of the kinematics (see ``T_base_ee``, ``jacobian_base``)."""
         q = np.asarray(q_rad, dtype=float)
         J = np.array(
             pin.computeFrameJacobian(self._model, self._data, q, self._ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         )
+        T = np.array(self._data.oMf[self._ee_id].homogeneous)
         if p_ee_m is not None:
-            R_base_ee = self._data.oMf[self._ee_id].rotation
-            offset_base = R_base_ee @ np.asarray(p_ee_m, dtype=float)
-            J[:3] -= skew(offset_base) @ J[3:]
-        return J
+            J[:3] -= skew(T[:3, :3] @ np.asarray(p_ee_m, dtype=float)) @ J[3:]
+        return T, J
 
 
 def _default_ee_frame(model: pin.Model) -> str:
@@ -108,6 +111,7 @@ def builtin_urdf(name: str) -> Path:
 
 def load_arm(name_or_path: str | Path, ee_frame: str | None = None) -> Arm:
     """Load a built-in arm by name (``jaka_zu3``, ``ur5e``) or any 6-DOF URDF by path."""
-    if isinstance(name_or_path, str) and name_or_path in BUILTIN_ARMS:
+    path = Path(name_or_path)
+    if isinstance(name_or_path, str) and path.suffix != ".urdf":
         return Arm(builtin_urdf(name_or_path), ee_frame)
-    return Arm(Path(name_or_path), ee_frame)
+    return Arm(path, ee_frame)

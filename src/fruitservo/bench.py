@@ -1,0 +1,55 @@
+"""Speed figures (``fruitservo bench``): printed, never asserted by the tests."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from fruitservo.config import FruitservoConfig
+from fruitservo.control.servo import Servo
+from fruitservo.loop import run_trial
+from fruitservo.robot.arm import load_arm
+from fruitservo.sim.scenarios import paper_nonsingular
+
+
+def bench_servo_step(repeats: int = 20) -> dict[str, float]:
+    """Time every ``Servo.step`` of ``repeats`` closed-loop runs of paper-nonsingular, in microseconds."""
+    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    samples: list[float] = []
+    trials_t0 = time.perf_counter()
+    for _ in range(repeats):
+        sim = paper_nonsingular(arm, cfg).point_sim(arm, cfg)
+        servo = Servo(arm, cfg)
+        while True:
+            frame = sim.sense()
+            t0 = time.perf_counter_ns()
+            qd, _ = servo.step(frame.observation, frame.laser_range_m, frame.q_rad, frame.t_s)
+            samples.append((time.perf_counter_ns() - t0) / 1000.0)
+            sim.apply(qd)
+            if servo.status.value != "running" and sim.at_rest:
+                break
+    wall = time.perf_counter() - trials_t0
+    us = np.array(samples)
+    return {
+        "steps": float(us.size), "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+        "share_of_period_pct": float(np.median(us) / (cfg.control.period_s * 1e6) * 100.0),
+        "point_trials_per_s": repeats / wall,
+    }
+
+
+def bench_point_trial(repeats: int = 20) -> float:
+    """Whole point-engine trials per second (servo, engine and recording)."""
+    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        run_trial(paper_nonsingular(arm, cfg).point_sim(arm, cfg), Servo(arm, cfg))
+    return repeats / (time.perf_counter() - t0)
+
+
+def main(repeats: int = 20) -> None:
+    """Print every benchmark (``repeats`` runs of each)."""
+    step = bench_servo_step(repeats)
+    print(f"Servo.step: median {step['median_us']:.1f} us, p99 {step['p99_us']:.1f} us over {int(step['steps'])} steps "
+          f"({step['share_of_period_pct']:.3f} % of the 40 ms period)")
+    print(f"point engine: {bench_point_trial(repeats):.1f} paper-nonsingular trials/s on one process")

@@ -1,0 +1,105 @@
+"""Train the shipped apple detector: a small YOLO on a YOLO-format folder, split by source photo.
+
+Needs the ``train`` extra (ultralytics, which brings PyTorch); the runtime needs only ONNX Runtime.
+Tiles cut from one photo overlap, so the split keeps every tile of a photo on the same side.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+ATTRIBUTION = (
+    '"AppleBBCH81" dataset, 2024, kaggle.com/datasets/projectlzp201910094/applebbch81, CC BY 4.0. '
+    "Model trained by fruitservo on its training part."
+)
+_PHOTO_ID = re.compile(r"^(DSC_\d+)_")
+
+
+@dataclass(frozen=True, slots=True)
+class TrainSettings:
+    """Training settings recorded beside the model."""
+
+    model: str = "yolov8n.yaml"   # architecture, trained from scratch (no downloaded weights)
+    imgsz: int = 416
+    epochs: int = 300
+    time_h: float | None = None   # wall-time budget; ultralytics fits its schedule to it
+    batch: int = 16
+    val_fraction: float = 0.2
+    split_seed: int = 0
+    workers: int = 2
+    device: str = "cpu"
+
+
+def photo_id(image_name: str) -> str:
+    """Source photo of a tile (``DSC_1042_17kv1r16k_3.jpg`` -> ``DSC_1042``), or the stem itself."""
+    match = _PHOTO_ID.match(image_name)
+    return match.group(1) if match else Path(image_name).stem
+
+
+def split_by_photo(image_names: list[str], val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
+    """Seeded split of source photos into (train, validation) photo ids."""
+    photos = sorted({photo_id(n) for n in image_names})
+    order = np.random.default_rng(seed).permutation(len(photos))
+    n_val = max(1, round(val_fraction * len(photos)))
+    val = sorted(photos[i] for i in order[:n_val])
+    return sorted(set(photos) - set(val)), val
+
+
+def prepare_dataset(dataset_dir: Path, out_dir: Path, settings: TrainSettings) -> Path:
+    """Lay out ``out_dir`` as ultralytics expects (links to the images, copied labels); returns data.yaml."""
+    images = sorted(p.name for p in (dataset_dir / "images").glob("*.jpg"))
+    train_ids, val_ids = split_by_photo(images, settings.val_fraction, settings.split_seed)
+    sides = {pid: "train" for pid in train_ids} | {pid: "val" for pid in val_ids}
+    for side in ("train", "val"):
+        for kind in ("images", "labels"):
+            (out_dir / kind / side).mkdir(parents=True, exist_ok=True)
+    for name in images:
+        side = sides[photo_id(name)]
+        link = out_dir / "images" / side / name
+        if not link.exists():
+            link.symlink_to((dataset_dir / "images" / name).resolve())
+        label = dataset_dir / "labels" / (Path(name).stem + ".txt")
+        target = out_dir / "labels" / side / label.name
+        if label.exists():
+            shutil.copyfile(label, target)
+        else:
+            target.write_text("")  # a tile without a label file holds no labelled apple
+    (out_dir / "split.json").write_text(json.dumps({"train": train_ids, "val": val_ids}, indent=1))
+    data_yaml = out_dir / "data.yaml"
+    data_yaml.write_text(f"path: {out_dir.resolve()}\ntrain: images/train\nval: images/val\nnames:\n  0: apple\n")
+    return data_yaml
+
+
+def train_detector(dataset_dir: Path, out_dir: Path, settings: TrainSettings) -> Path:
+    """Train, validate and export to ONNX; writes model.onnx and model.json (settings, metrics, attribution)."""
+    from ultralytics import YOLO  # optional extra: imported only here
+
+    data_yaml = prepare_dataset(dataset_dir, out_dir / "data", settings)
+    model = YOLO(settings.model)
+    model.train(
+        data=str(data_yaml), imgsz=settings.imgsz, epochs=settings.epochs, time=settings.time_h,
+        batch=settings.batch, workers=settings.workers, device=settings.device, project=str(out_dir),
+        name="run", exist_ok=True, plots=False, seed=settings.split_seed, deterministic=True, verbose=False,
+    )
+    best = YOLO(str(out_dir / "run" / "weights" / "best.pt"))
+    metrics = best.val(data=str(data_yaml), imgsz=settings.imgsz, device=settings.device, plots=False, verbose=False)
+    onnx_path = Path(best.export(format="onnx", imgsz=settings.imgsz, simplify=True, dynamic=False))
+    shutil.copyfile(onnx_path, out_dir / "model.onnx")
+    split = json.loads((out_dir / "data" / "split.json").read_text())
+    card = {
+        "settings": asdict(settings),
+        "validation_photos": split["val"],
+        "metrics": {
+            "precision": float(metrics.box.mp), "recall": float(metrics.box.mr),
+            "map50": float(metrics.box.map50), "map50_95": float(metrics.box.map),
+        },
+        "attribution": ATTRIBUTION,
+    }
+    (out_dir / "model.json").write_text(json.dumps(card, indent=2))
+    return out_dir / "model.onnx"

@@ -1,0 +1,34 @@
+import numpy as np
+import pytest
+
+from fruitservo.config import FruitservoConfig, from_dict
+from fruitservo.control.servo import Servo
+from fruitservo.loop import run_trial
+from fruitservo.robot.arm import load_arm
+from fruitservo.sim.scenarios import paper_nonsingular
+
+
+@pytest.fixture(scope="session")
+def jaka():
+    return load_arm("jaka_zu3")
+
+
+@pytest.fixture(scope="session")
+def ur5e():
+    return load_arm("ur5e")
+
+
+@pytest.fixture
+def cfg():
+    return FruitservoConfig()
+
+
+def run_paper(arm, method="continuous", overrides=None, **scenario_kwargs):
+    """One closed-loop point-engine run of paper-nonsingular; returns (record, cfg)."""
+    cfg = from_dict({"control": {"method": method}, **(overrides or {})})
+    scenario = paper_nonsingular(arm, cfg, **scenario_kwargs)
+    return run_trial(scenario.point_sim(arm, cfg), Servo(arm, cfg)), cfg
+
+
+def commanded_vz_mm_s(record):
+    return np.array([t.v_cam_cmd_m_s[2] for t in record.telemetry]) * 1000.0
