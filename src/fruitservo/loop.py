@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-from fruitservo.control.servo import Servo, Status, Telemetry
+from fruitservo.control.servo import FruitObservation, Servo, Status, Telemetry
 from fruitservo.geometry import Array
-from fruitservo.sim.point import SensorFrame
+from fruitservo.sim.sensors import SensorFrame
 
 
 class Engine(Protocol):
@@ -34,13 +35,31 @@ class TrialRecord:
     final_T_world_cam: Array | None = None
 
 
-def run_trial(engine: Engine, servo: Servo, max_cycles: int = 2000, settle_cycles: int = 100) -> TrialRecord:
-    """Run until the servo ends and the arm is at rest (or ``max_cycles``); ground truth at every cycle."""
+class Perception(Protocol):
+    """Turns a rendered frame into the locked fruit's observation."""
+
+    def observe(self, rgb: Array, t_s: float) -> FruitObservation | None: ...
+
+
+def run_trial(
+    engine: Engine, servo: Servo, perception: Perception | None = None, max_cycles: int = 2000, settle_cycles: int = 100,
+    on_cycle: Callable[[SensorFrame, Telemetry], None] | None = None,
+) -> TrialRecord:
+    """Run until the servo ends and the arm is at rest (or ``max_cycles``); ground truth at every cycle.
+
+    Engines that render give an image, which ``perception`` turns into the observation; ``on_cycle``
+    sees each frame with its telemetry (progress lines, video).
+    """
     record = TrialRecord()
     ended_at = None
     for k in range(max_cycles):
         frame = engine.sense()
-        qd, telemetry = servo.step(frame.observation, frame.laser_range_m, frame.q_rad, frame.t_s)
+        observation = frame.observation
+        if frame.image is not None and perception is not None:
+            observation = perception.observe(frame.image, frame.t_s)
+        qd, telemetry = servo.step(observation, frame.laser_range_m, frame.q_rad, frame.t_s)
+        if on_cycle is not None:
+            on_cycle(frame, telemetry)
         record.telemetry.append(telemetry)
         record.fruit_cam_m.append(frame.fruit_cam_m)
         record.q_rad.append(frame.q_rad)

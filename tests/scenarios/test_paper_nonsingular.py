@@ -11,6 +11,7 @@ from fruitservo.control.servo import Servo, Status
 from fruitservo.loop import run_trial
 from fruitservo.metrics import summarize
 from fruitservo.sim.point import PointSensorNoise
+from fruitservo.sim.sensors import LaserNoise
 from fruitservo.sim.scenarios import paper_nonsingular
 
 
@@ -57,7 +58,7 @@ def test_with_a_fruit_10_percent_large_the_hard_switch_jumps_more(jaka):
 
 
 def test_same_seed_same_telemetry(jaka):
-    noise = PointSensorNoise(pixel_sigma_px=0.8, radius_sigma_px=0.8, laser_sigma_m=0.001, laser_dropout=0.1)
+    noise = PointSensorNoise(pixel_sigma_px=0.8, radius_sigma_px=0.8, laser=LaserNoise(sigma_m=0.001, dropout=0.1))
     a, _ = run_paper(jaka, "continuous", seed=11, noise=noise)
     b, _ = run_paper(jaka, "continuous", seed=11, noise=noise)
     c, _ = run_paper(jaka, "continuous", seed=12, noise=noise)
@@ -67,7 +68,7 @@ def test_same_seed_same_telemetry(jaka):
 
 
 def test_noisy_sensors_still_reach_the_fruit(jaka):
-    noise = PointSensorNoise(pixel_sigma_px=1.0, radius_sigma_px=1.0, laser_sigma_m=0.001, laser_dropout=0.1)
+    noise = PointSensorNoise(pixel_sigma_px=1.0, radius_sigma_px=1.0, laser=LaserNoise(sigma_m=0.001, dropout=0.1))
     record, cfg = run_paper(jaka, "continuous", seed=3, noise=noise)
     s = summarize(record, cfg)
     assert s.status == "reached" and s.error_mm < 4.0

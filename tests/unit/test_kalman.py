@@ -29,10 +29,17 @@ def test_outlier_is_gated_and_nan_refused():
 
 def test_filter_seeds_then_reseeds_after_repeated_gating():
     f = LaserDepthFilter(1e-3, 0.0, 3.0, reseed_after=3)
-    assert f.z_m is None
-    assert f.update(0.30) is Refusal.NONE and f.z_m == 0.30
-    for _ in range(3):
-        assert f.update(0.20) is Refusal.GATED
-    assert f.update(0.20) is Refusal.NONE and f.z_m == 0.20
+    assert f.depth_m(0.0, 1.0) is None
+    assert f.update(0.30, 0.0) is Refusal.NONE and f.depth_m(0.0, 1.0) == 0.30
+    for k in range(3):
+        assert f.update(0.20, 0.04 * (k + 1)) is Refusal.GATED
+    assert f.update(0.20, 0.16) is Refusal.NONE and f.depth_m(0.16, 1.0) == 0.20
     f.predict(0.01, 0.04)
-    assert f.z_m == pytest.approx(0.19)
+    assert f.depth_m(0.2, 1.0) == pytest.approx(0.19)
+
+
+def test_a_stale_belief_is_no_depth():
+    f = LaserDepthFilter(1e-3, 0.0, 3.0)
+    f.update(0.30, 1.0)
+    assert f.depth_m(1.3, 0.4) == 0.30
+    assert f.depth_m(1.5, 0.4) is None

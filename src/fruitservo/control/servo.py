@@ -97,6 +97,7 @@ class _Supervision:
     t_laser_missing_since_s: float = NAN
     z_best_m: float = math.inf
     stall_count: int = 0
+    last_stage: Stage | None = None
     status: Status = Status.RUNNING
     detail: str = ""
 
@@ -160,6 +161,8 @@ class Servo:
         if joint is not None:
             return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin")
         if observation is None or not observation.is_valid():
+            if self._fills_image(t_s):
+                return self._servo(None, laser_range_m, t_s, T_base_cam, J)
             if t_s - self._sup.t_last_seen_s > self.cfg.limits.lost_timeout_s:
                 return self._brake(t_s, Status.TARGET_LOST, f"no fruit seen for {t_s - self._sup.t_last_seen_s:.2f} s")
             self._memory = _ErrorMemory()
@@ -167,26 +170,41 @@ class Servo:
         self._sup.t_last_seen_s = t_s
         return self._servo(observation, laser_range_m, t_s, T_base_cam, J)
 
-    def _servo(
-        self, obs: FruitObservation, laser_range_m: float | None, t_s: float, T_base_cam: Array, J: Array
-    ) -> tuple[Array, Telemetry]:
-        cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
-        du, dv = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px
-        e = image_error(du, dv)
-        z_radius = radius_depth(obs.r_px, cam.f_px, dep.fruit_radius_m)
+    def _fills_image(self, t_s: float) -> bool:
+        """Aligned, and so close (by a fresh laser depth) that the fruit overfills the image (SPEC section 10)."""
+        z = self._laser.depth_m(t_s, self.cfg.depth.laser_timeout_s)
+        cam = self.cfg.camera
+        return (self._sup.last_stage is Stage.APPROACH and z is not None
+                and cam.f_px * self.cfg.depth.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
-        z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius)
+    def _servo(
+        self, obs: FruitObservation | None, laser_range_m: float | None, t_s: float, T_base_cam: Array, J: Array
+    ) -> tuple[Array, Telemetry]:
+        """The law of one cycle. Without an observation (the fruit fills the image) it holds x, y and
+        finishes on the laser alone, as the paper's laser carries the last stretch."""
+        cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
+        if obs is None:
+            du = dv = 0.0
+            r_px = z_radius = NAN
+        else:
+            du, dv, r_px = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px, obs.r_px
+            z_radius = radius_depth(obs.r_px, cam.f_px, dep.fruit_radius_m)
+        e = image_error(du, dv)
+
+        z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius, t_s)
         # The arm executes each command one period late: the command already sent will still carry
         # the camera this far along z_c, so both depths are taken at the time this one acts.
         R_base_cam = T_base_cam[:3, :3]
         lead = ctl.actuation_delay_cycles * ctl.period_s * float((R_base_cam.T @ (J[:3] @ self._qd))[2])
-        z_laser = None if self._laser.z_m is None else self._laser.z_m - lead
+        z_filtered = self._laser.depth_m(t_s, dep.laser_timeout_s)
+        z_laser = None if z_filtered is None else z_filtered - lead
         plan = plan_depth_and_speed(
             self.method, e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
         )
+        self._sup.last_stage = plan.stage
         record = dict(
-            stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=obs.r_px, z_radius_m=z_radius,
-            z_laser_raw_m=z_laser_raw, z_laser_m=NAN if self._laser.z_m is None else self._laser.z_m,
+            stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=r_px, z_radius_m=z_radius,
+            z_laser_raw_m=z_laser_raw, z_laser_m=NAN if z_filtered is None else z_filtered,
             z_m=plan.z_m, weight=plan.weight, laser_refusal=refusal,
             v_z_radius_m_s=NAN if plan.v_z_radius_m_s is None else plan.v_z_radius_m_s,
             v_z_laser_m_s=NAN if plan.v_z_laser_m_s is None else plan.v_z_laser_m_s,
@@ -205,6 +223,7 @@ class Servo:
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         v_cam = pd_camera_velocity(error, rate, plan.z_m, plan.v_z_m_s, cam.f_px, ctl.kp, ctl.kd, du, dv)
+        detail = "" if obs is not None else "fruit fills the image: laser-only approach"
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
         qd = limit_joint_velocity(sol.qd_rad_s, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
@@ -212,11 +231,13 @@ class Servo:
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
         self._qd = qd
         return qd.copy(), Telemetry(
-            t_s, Status.RUNNING, "", v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
+            t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
             sigma_min=sol.sigma_min, lam=sol.lam, **record,
         )
 
-    def _fold_in_laser(self, range_m: float | None, du: float, dv: float, e: float, z_radius: float) -> tuple[float, Refusal]:
+    def _fold_in_laser(
+        self, range_m: float | None, du: float, dv: float, e: float, z_radius: float, t_s: float
+    ) -> tuple[float, Refusal]:
         """Convert a laser range to a centre depth and update the filter; (depth or NaN, refusal)."""
         dep, ctl, cam = self.cfg.depth, self.cfg.control, self.cfg.camera
         if range_m is None:
@@ -227,11 +248,12 @@ class Servo:
             return NAN, Refusal.OUT_OF_RANGE
         if e > ctl.delta_n_px:
             return NAN, Refusal.OFF_FRUIT
-        z_guess = self._laser.z_m if self._laser.z_m is not None else z_radius
+        z_guess = self._laser.depth_m(t_s, dep.laser_timeout_s)
+        z_guess = z_radius if z_guess is None else z_guess
         z = laser_centre_depth(range_m, du, dv, z_guess, cam.f_px, dep.laser_offset_m, dep.fruit_radius_m)
         if z is None:
             return NAN, Refusal.OFF_FRUIT
-        return z, self._laser.update(z)
+        return z, self._laser.update(z, t_s)
 
     def _arrival(self, stage: Stage, z_m: float, laser_missing: bool) -> str:
         """The stop rule of SPEC section 11: within tolerance of z*, or depth no longer falling near it."""

@@ -61,6 +61,7 @@ class LaserDepthFilter:
         self.sigma_m, self.process_sigma_m_s, self.gate_sigmas = sigma_m, process_sigma_m_s, gate_sigmas
         self.reseed_after = reseed_after
         self.belief: DepthBelief | None = None
+        self.t_updated_s = math.nan  # stamp of the last accepted reading
         self._gated_in_row = 0
 
     def predict(self, camera_advance_m: float, dt_s: float) -> None:
@@ -68,18 +69,23 @@ class LaserDepthFilter:
         if self.belief is not None:
             self.belief = predict(self.belief, camera_advance_m, dt_s, self.process_sigma_m_s)
 
-    def update(self, z_measured_m: float) -> Refusal:
-        """Fold in one laser-derived centre depth (m); returns why it was refused, if it was."""
+    def update(self, z_measured_m: float, t_s: float) -> Refusal:
+        """Fold in one laser-derived centre depth (m) taken at ``t_s``; returns why it was refused, if it was."""
         if not math.isfinite(z_measured_m):
             return Refusal.NOT_FINITE
         if self.belief is None or self._gated_in_row >= self.reseed_after:
             self.belief, self._gated_in_row = DepthBelief(z_measured_m, self.sigma_m**2), 0
+            self.t_updated_s = t_s
             return Refusal.NONE
         self.belief, refusal = update(self.belief, z_measured_m, self.sigma_m, self.gate_sigmas)
-        self._gated_in_row = self._gated_in_row + 1 if refusal is Refusal.GATED else 0
+        if refusal is Refusal.GATED:
+            self._gated_in_row += 1
+        else:
+            self._gated_in_row, self.t_updated_s = 0, t_s
         return refusal
 
-    @property
-    def z_m(self) -> float | None:
-        """Filtered depth, m, or ``None`` before the first accepted reading."""
-        return None if self.belief is None else self.belief.z_m
+    def depth_m(self, t_s: float, max_age_s: float) -> float | None:
+        """Filtered depth, m, or ``None`` before the first reading or when the last one is older than ``max_age_s``."""
+        if self.belief is None or not t_s - self.t_updated_s <= max_age_s:
+            return None
+        return self.belief.z_m

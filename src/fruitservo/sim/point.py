@@ -17,6 +17,7 @@ from fruitservo.config import FruitservoConfig
 from fruitservo.control.servo import FruitObservation
 from fruitservo.geometry import Array, T_from_xyz_rpy, invert_T, transform_point
 from fruitservo.robot.arm import Arm
+from fruitservo.sim.sensors import LaserNoise, SensorFrame
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -25,21 +26,8 @@ class PointSensorNoise:
 
     pixel_sigma_px: float = 0.0      # Gaussian noise on u, v
     radius_sigma_px: float = 0.0     # Gaussian noise on r
-    laser_sigma_m: float = 0.0       # Gaussian noise on the range
-    laser_dropout: float = 0.0       # probability that a reading is missing
-    laser_max_m: float = 2.0         # no return beyond this
+    laser: LaserNoise = LaserNoise()
     laser_background_m: float | None = None  # what a beam that misses the fruit reads (None: nothing)
-
-
-@dataclass(frozen=True, slots=True)
-class SensorFrame:
-    """What the sensors give at one instant, plus the ground truth for scoring."""
-
-    t_s: float
-    observation: FruitObservation | None
-    laser_range_m: float | None
-    q_rad: Array
-    fruit_cam_m: Array  # ground truth: fruit centre in the camera frame
 
 
 def project_sphere(c_cam_m: Array, radius_m: float, f_px: float, u0_px: float, v0_px: float) -> tuple[float, float, float] | None:
@@ -100,15 +88,8 @@ class PointSim:
         return SensorFrame(self.t_s, observation, self._laser(c_cam), self.q.copy(), c_cam)
 
     def _laser(self, c_cam: Array) -> float | None:
-        n = self.noise
         distance = laser_range_to_sphere(c_cam, self.fruit_radius_m, self.cfg.depth.laser_offset_m)
-        if distance is None:
-            distance = n.laser_background_m
-        dropped = n.laser_dropout > 0.0 and self.rng.random() < n.laser_dropout
-        if distance is None or dropped:
-            return None
-        distance += n.laser_sigma_m * self.rng.standard_normal()
-        return distance if 0.0 < distance <= n.laser_max_m else None
+        return self.noise.laser.corrupt(self.noise.laser_background_m if distance is None else distance, self.rng)
 
     def apply(self, qd_command_rad_s: Array) -> None:
         """Send a command: the arm moves one period on the previous command, then takes this one."""

@@ -1,0 +1,79 @@
+"""Fruit detectors behind one protocol: an RGB image in, scored boxes out (SPEC section 2, step 1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from fruitservo.geometry import Array
+
+
+@dataclass(frozen=True, slots=True)
+class Box:
+    """An axis-aligned detection in image pixels: corners (x0, y0) - (x1, y1), score in [0, 1], class id."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    score: float
+    class_id: int = 0
+
+    @property
+    def centre_px(self) -> tuple[float, float]:
+        """Box centre (u, v), px."""
+        return (self.x0 + self.x1) / 2.0, (self.y0 + self.y1) / 2.0
+
+
+class Detector(Protocol):
+    """Anything that finds fruit in an RGB image (H x W x 3, uint8)."""
+
+    def detect(self, rgb: Array) -> list[Box]: ...
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class HsvThresholds:
+    """Red fruit in OpenCV's HSV (H in 0-179, red wraps around 0/180): H <= h_low_max or H >= h_high_min."""
+
+    h_low_max: int = 12
+    h_high_min: int = 165
+    s_min: int = 90
+    v_min: int = 50
+
+
+def red_mask(hsv: Array, thr: HsvThresholds) -> Array:
+    """Binary mask (uint8 0/255) of the pixels whose hue is red enough, with S and V floors."""
+    low = cv2.inRange(hsv, (0, thr.s_min, thr.v_min), (thr.h_low_max, 255, 255))
+    high = cv2.inRange(hsv, (thr.h_high_min, thr.s_min, thr.v_min), (179, 255, 255))
+    return cv2.bitwise_or(low, high)
+
+
+class ColorDetector:
+    """HSV colour blobs: boxes around connected red regions, scored by how full and large they are."""
+
+    def __init__(
+        self, thresholds: HsvThresholds | None = None, min_area_px: int = 60, kernel_px: int = 3, scale: float = 0.5
+    ) -> None:
+        self.thresholds = thresholds or HsvThresholds()
+        self.min_area_px = min_area_px  # in full-resolution pixels
+        self.scale = scale              # blobs are found on an image resized by this factor (boxes need no more)
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel_px, kernel_px))
+
+    def detect(self, rgb: Array) -> list[Box]:
+        """Boxes of red blobs in full-resolution pixels, best first."""
+        small = rgb if self.scale == 1.0 else cv2.resize(rgb, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        mask = red_mask(cv2.cvtColor(small, cv2.COLOR_RGB2HSV), self.thresholds)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+        count, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        boxes, k = [], 1.0 / self.scale
+        for x, y, w, h, area in stats[1:count]:
+            area_full = area * k * k
+            if area_full < self.min_area_px:
+                continue
+            fill = area / float(w * h)  # a disc fills pi/4 of its box
+            score = float(min(1.0, fill / (np.pi / 4.0)) * min(1.0, area_full / (4.0 * self.min_area_px)))
+            boxes.append(Box(x * k, y * k, (x + w) * k, (y + h) * k, score))
+        return sorted(boxes, key=lambda b: -b.score)

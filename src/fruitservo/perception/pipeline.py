@@ -1,0 +1,29 @@
+"""Image to fruit observation: detector, segmentation and circle fit per box, then the lock."""
+
+from __future__ import annotations
+
+from fruitservo.control.servo import FruitObservation
+from fruitservo.geometry import Array
+from fruitservo.perception.detect import Box, Detector
+from fruitservo.perception.segment import CircleFit, FitParams, segment_and_fit
+from fruitservo.perception.track import FruitLock
+
+
+class FruitPerception:
+    """The paper's perception chain (SPEC section 2) with a swappable detector."""
+
+    def __init__(self, detector: Detector, lock: FruitLock, fit_params: FitParams | None = None, max_boxes: int = 8) -> None:
+        self.detector, self.lock = detector, lock
+        self.fit_params = fit_params or FitParams()
+        self.max_boxes = max_boxes
+        self.last_boxes: list[Box] = []
+        self.last_fit: CircleFit | None = None
+
+    def observe(self, rgb: Array, t_s: float) -> FruitObservation | None:
+        """The locked fruit's circle in this frame, or ``None``."""
+        self.last_boxes = self.detector.detect(rgb)[: self.max_boxes]
+        fits = [f for f in (segment_and_fit(rgb, b, self.fit_params) for b in self.last_boxes) if f is not None]
+        self.last_fit = self.lock.update(fits, t_s)
+        if self.last_fit is None:
+            return None
+        return FruitObservation(self.last_fit.u_px, self.last_fit.v_px, self.last_fit.r_px, self.last_fit.quality)

@@ -1,0 +1,92 @@
+"""Lock on one fruit and stay on it from frame to frame (SPEC section 2, step 4).
+
+The lock predicts the fruit's next image position from its recent motion and accepts only a
+candidate inside a gate scaled by the fruit's size, whose radius changed plausibly. It survives
+missed frames, reports LOST after ``lost_after_s`` and never moves to a neighbouring fruit by
+itself: a new target needs ``reset``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from fruitservo.perception.segment import CircleFit
+
+
+class LockState(enum.StrEnum):
+    """Where the lock stands."""
+
+    SEARCHING = "searching"  # no target chosen yet
+    LOCKED = "locked"        # target seen this frame
+    MISSING = "missing"      # target not seen for a while, still within lost_after_s
+    LOST = "lost"            # gone longer than lost_after_s; stays until reset
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LockParams:
+    """Gating of the lock. Distances in px, times in s."""
+
+    choose: str = "nearest"          # first target: "nearest" to the principal point, or "largest"
+    gate_radius_share: float = 0.5   # accept within this share of the radius of the predicted centre ...
+    gate_min_px: float = 12.0        # ... but never less than this
+    max_radius_ratio: float = 1.35   # radius may change by at most this factor between sightings
+    lost_after_s: float = 0.4
+
+
+class FruitLock:
+    """Stateful target lock over per-frame candidate circles."""
+
+    def __init__(self, params: LockParams | None = None, principal_point_px: tuple[float, float] = (320.0, 240.0)) -> None:
+        self.params = params or LockParams()
+        self.principal_point_px = principal_point_px
+        self.reset()
+
+    def reset(self) -> None:
+        """Drop the target; the next frame chooses a new one."""
+        self.state = LockState.SEARCHING
+        self.target: CircleFit | None = None
+        self._velocity_px_s = (0.0, 0.0)
+        self._t_seen_s = math.nan
+
+    def update(self, candidates: list[CircleFit], t_s: float) -> CircleFit | None:
+        """The locked fruit in this frame, or ``None`` (missed, lost, or nothing to lock on yet)."""
+        if self.state is LockState.LOST:
+            return None
+        if self.target is None:
+            if not candidates:
+                return None
+            return self._accept(self._first_choice(candidates), t_s)
+        match = self._match(candidates, t_s)
+        if match is not None:
+            return self._accept(match, t_s)
+        self.state = LockState.LOST if t_s - self._t_seen_s > self.params.lost_after_s else LockState.MISSING
+        return None
+
+    def _first_choice(self, candidates: list[CircleFit]) -> CircleFit:
+        if self.params.choose == "largest":
+            return max(candidates, key=lambda c: c.r_px)
+        u0, v0 = self.principal_point_px
+        return min(candidates, key=lambda c: math.hypot(c.u_px - u0, c.v_px - v0))
+
+    def _predicted(self, t_s: float) -> tuple[float, float]:
+        dt = t_s - self._t_seen_s
+        return self.target.u_px + self._velocity_px_s[0] * dt, self.target.v_px + self._velocity_px_s[1] * dt
+
+    def _match(self, candidates: list[CircleFit], t_s: float) -> CircleFit | None:
+        p, last = self.params, self.target
+        u, v = self._predicted(t_s)
+        gate = max(p.gate_min_px, p.gate_radius_share * last.r_px)
+        inside = [
+            c for c in candidates
+            if math.hypot(c.u_px - u, c.v_px - v) <= gate and 1.0 / p.max_radius_ratio <= c.r_px / last.r_px <= p.max_radius_ratio
+        ]
+        return min(inside, key=lambda c: math.hypot(c.u_px - u, c.v_px - v), default=None)
+
+    def _accept(self, fit: CircleFit, t_s: float) -> CircleFit:
+        if self.target is not None and t_s > self._t_seen_s:
+            dt = t_s - self._t_seen_s
+            self._velocity_px_s = ((fit.u_px - self.target.u_px) / dt, (fit.v_px - self.target.v_px) / dt)
+        self.target, self._t_seen_s, self.state = fit, t_s, LockState.LOCKED
+        return fit
