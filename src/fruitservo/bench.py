@@ -47,9 +47,46 @@ def bench_point_trial(repeats: int = 20) -> float:
     return repeats / (time.perf_counter() - t0)
 
 
+def bench_sim(repeats: int = 2) -> dict[str, float]:
+    """MuJoCo engine: ms per rendered frame, ms per control cycle (render, perception, servo, physics), real-time factor."""
+    from fruitservo.perception.detect import ColorDetector
+    from fruitservo.perception.pipeline import FruitPerception
+    from fruitservo.perception.track import FruitLock
+    from fruitservo.sim.scenarios import sim_scenario
+
+    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    scenario = sim_scenario("paper-nonsingular", arm, cfg)
+    render_ms, cycle_ms, sim_s, wall_s = [], [], 0.0, 0.0
+    for _ in range(repeats):
+        with scenario.make_sim(arm, cfg) as sim:
+            for _ in range(20):
+                t0 = time.perf_counter()
+                sim.render()
+                render_ms.append((time.perf_counter() - t0) * 1e3)
+            servo, perception = Servo(arm, cfg), FruitPerception(ColorDetector(), FruitLock())
+            t_run = time.perf_counter()
+            while True:
+                t0 = time.perf_counter()
+                frame = sim.sense()
+                observation = perception.observe(frame.image, frame.t_s)
+                qd, _ = servo.step(observation, frame.laser_range_m, frame.q_rad, frame.t_s)
+                sim.apply(qd)
+                cycle_ms.append((time.perf_counter() - t0) * 1e3)
+                if servo.status.value != "running" and sim.at_rest:
+                    break
+            wall_s += time.perf_counter() - t_run
+            sim_s += sim.t_s
+    return {"render_ms": float(np.median(render_ms)), "cycle_ms": float(np.median(cycle_ms)),
+            "cycle_p99_ms": float(np.percentile(cycle_ms, 99)), "real_time_factor": sim_s / wall_s}
+
+
 def main(repeats: int = 20) -> None:
     """Print every benchmark (``repeats`` runs of each)."""
     step = bench_servo_step(repeats)
     print(f"Servo.step: median {step['median_us']:.1f} us, p99 {step['p99_us']:.1f} us over {int(step['steps'])} steps "
           f"({step['share_of_period_pct']:.3f} % of the 40 ms period)")
     print(f"point engine: {bench_point_trial(repeats):.1f} paper-nonsingular trials/s on one process")
+    sim = bench_sim(max(1, repeats // 10))
+    print(f"MuJoCo engine: {sim['render_ms']:.1f} ms per rendered 640 x 480 frame, {sim['cycle_ms']:.1f} ms per control "
+          f"cycle (p99 {sim['cycle_p99_ms']:.1f} ms) with rendering and perception, "
+          f"{sim['real_time_factor']:.1f} x faster than real time")

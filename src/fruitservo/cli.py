@@ -50,15 +50,36 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"scenario": scenario.name, "method": cfg.control.method, **summary.as_dict()}, indent=2))
     else:
-        s = summary
-        print(f"scenario {scenario.name}, method {cfg.control.method}, arm {arm.name}: {s.status} ({s.detail})")
-        print(f"motion time {s.motion_time_s:.2f} s = alignment {s.alignment_time_s:.2f} s + approach {s.approach_time_s:.2f} s")
-        print(f"final fruit position in the camera frame ({s.final_x_mm:.2f}, {s.final_y_mm:.2f}, {s.final_z_mm:.2f}) mm, "
-              f"error {s.error_mm:.2f} mm (x {s.error_x_mm:+.2f}, y {s.error_y_mm:+.2f}, z {s.error_z_mm:+.2f})")
-        print(f"peak joint speed {s.peak_joint_speed_rad_s:.3f} rad/s, smallest singular value {s.min_sigma:.3f}")
+        _print_summary(f"scenario {scenario.name}, method {cfg.control.method}, arm {arm.name}", summary)
         if args.plot:
             print(f"figure written to {args.plot}")
     return 0 if summary.success else 1
+
+
+def _print_summary(title: str, s: object) -> None:
+    print(f"{title}: {s.status} ({s.detail})")
+    print(f"motion time {s.motion_time_s:.2f} s = alignment {s.alignment_time_s:.2f} s + approach {s.approach_time_s:.2f} s")
+    print(f"final fruit position in the camera frame ({s.final_x_mm:.2f}, {s.final_y_mm:.2f}, {s.final_z_mm:.2f}) mm, "
+          f"error {s.error_mm:.2f} mm (x {s.error_x_mm:+.2f}, y {s.error_y_mm:+.2f}, z {s.error_z_mm:+.2f})")
+    print(f"orientation drift RPY ({s.drift_roll_rad:.4f}, {s.drift_pitch_rad:.4f}, {s.drift_yaw_rad:.4f}) rad")
+    print(f"peak joint speed {s.peak_joint_speed_rad_s:.3f} rad/s, smallest singular value {s.min_sigma:.3f}")
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    """One MuJoCo pick on rendered images, written to a run folder."""
+    from fruitservo.robot.arm import load_arm
+    from fruitservo.runs import run_sim
+
+    cfg = _config_with_method(args.config, args.method)
+    out = Path(args.out or f"runs/{args.scenario}-{cfg.control.method}-seed{args.seed}")
+    run = run_sim(load_arm(args.arm), cfg, args.scenario, args.seed, out, args.video, progress=not args.json)
+    if args.json:
+        print(json.dumps({"scenario": args.scenario, "method": cfg.control.method, "seed": args.seed,
+                          "out": str(out), **run.summary.as_dict()}, indent=2))
+    else:
+        _print_summary(f"scenario {args.scenario}, method {cfg.control.method}, seed {args.seed}", run.summary)
+        print(f"run folder: {out}")
+    return 0 if run.summary.success else 1
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -98,6 +119,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
     demo.add_argument("--plot", metavar="FILE.png", help="draw image errors, depths, v_z and joint speeds")
     demo.set_defaults(func=cmd_demo)
+
+    sim = sub.add_parser("sim", help="a simulated pick in MuJoCo on rendered camera images")
+    sim.add_argument("--scenario", default="paper-nonsingular",
+                     choices=("paper-nonsingular", "paper-singular", "disturbed", "orchard"))
+    sim.add_argument("--method", choices=METHODS)
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--config", help="TOML file overriding the paper defaults")
+    sim.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default) or a URDF path")
+    sim.add_argument("--out", help="run folder (default runs/SCENARIO-METHOD-seedN)")
+    sim.add_argument("--video", action="store_true", help="also write camera.mp4 with the detections drawn")
+    sim.add_argument("--json", action="store_true", help="print the summary as JSON")
+    sim.set_defaults(func=cmd_sim)
 
     bench = sub.add_parser("bench", help="print speed figures")
     bench.add_argument("--repeats", type=int, default=20, help="closed-loop runs per figure")

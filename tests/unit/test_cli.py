@@ -22,4 +22,4 @@ def test_demo_plot_writes_a_png(tmp_path, capsys):
 def test_bench_prints_step_figures(capsys):
     assert main(["bench", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
-    assert "Servo.step: median" in out and "trials/s" in out
+    assert "Servo.step: median" in out and "trials/s" in out and "faster than real time" in out

@@ -97,7 +97,7 @@ class _Supervision:
     t_laser_missing_since_s: float = NAN
     z_best_m: float = math.inf
     stall_count: int = 0
-    last_stage: Stage | None = None
+    last_e_px: float = math.inf  # image error when the fruit was last seen
     status: Status = Status.RUNNING
     detail: str = ""
 
@@ -171,10 +171,11 @@ class Servo:
         return self._servo(observation, laser_range_m, t_s, T_base_cam, J)
 
     def _fills_image(self, t_s: float) -> bool:
-        """Aligned, and so close (by a fresh laser depth) that the fruit overfills the image (SPEC section 10)."""
+        """Last seen with the laser spot on the fruit (e <= delta_n), and now so close (by a fresh laser
+        depth) that the fruit overfills the image (SPEC section 10)."""
         z = self._laser.depth_m(t_s, self.cfg.depth.laser_timeout_s)
         cam = self.cfg.camera
-        return (self._sup.last_stage is Stage.APPROACH and z is not None
+        return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None
                 and cam.f_px * self.cfg.depth.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
     def _servo(
@@ -201,7 +202,8 @@ class Servo:
         plan = plan_depth_and_speed(
             self.method, e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
         )
-        self._sup.last_stage = plan.stage
+        if obs is not None:
+            self._sup.last_e_px = e
         record = dict(
             stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=r_px, z_radius_m=z_radius,
             z_laser_raw_m=z_laser_raw, z_laser_m=NAN if z_filtered is None else z_filtered,

@@ -22,8 +22,17 @@ class FruitPerception:
     def observe(self, rgb: Array, t_s: float) -> FruitObservation | None:
         """The locked fruit's circle in this frame, or ``None``."""
         self.last_boxes = self.detector.detect(rgb)[: self.max_boxes]
-        fits = [f for f in (segment_and_fit(rgb, b, self.fit_params) for b in self.last_boxes) if f is not None]
+        region = self.lock.search_region_px(t_s)
+        boxes = self.last_boxes if region is None else [b for b in self.last_boxes if _overlaps(b, region)]
+        fits = [f for f in (segment_and_fit(rgb, b, self.fit_params) for b in boxes) if f is not None]
         self.last_fit = self.lock.update(fits, t_s)
         if self.last_fit is None:
             return None
         return FruitObservation(self.last_fit.u_px, self.last_fit.v_px, self.last_fit.r_px, self.last_fit.quality)
+
+
+def _overlaps(box: Box, region: tuple[float, float, float]) -> bool:
+    """Whether a box touches a circle (u, v, radius), px: only such boxes can hold the locked fruit."""
+    u, v, radius = region
+    nearest_u, nearest_v = min(max(u, box.x0), box.x1), min(max(v, box.y0), box.y1)
+    return (nearest_u - u) ** 2 + (nearest_v - v) ** 2 <= radius * radius

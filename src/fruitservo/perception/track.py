@@ -64,6 +64,14 @@ class FruitLock:
         self.state = LockState.LOST if t_s - self._t_seen_s > self.params.lost_after_s else LockState.MISSING
         return None
 
+    def search_region_px(self, t_s: float) -> tuple[float, float, float] | None:
+        """Circle (u, v, radius) where the locked fruit can be this frame, or ``None`` when any place can do."""
+        if self.target is None or self.state is LockState.LOST:
+            return None
+        u, v = self._predicted(t_s)
+        gate = max(self.params.gate_min_px, self.params.gate_radius_share * self.target.r_px)
+        return u, v, gate + self.params.max_radius_ratio * self.target.r_px
+
     def _first_choice(self, candidates: list[CircleFit]) -> CircleFit:
         if self.params.choose == "largest":
             return max(candidates, key=lambda c: c.r_px)

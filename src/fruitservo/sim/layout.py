@@ -47,7 +47,7 @@ class SceneLayout:
     sky_rgb: tuple[tuple[float, float, float], tuple[float, float, float]] = ((0.55, 0.7, 0.9), (0.9, 0.95, 1.0))
     ground_rgb: tuple[tuple[float, float, float], tuple[float, float, float]] = ((0.35, 0.3, 0.2), (0.28, 0.4, 0.2))
     stem_stiffness: float = 0.05    # N m / rad, per stem axis
-    stem_damping: float = 0.004     # N m s / rad
+    stem_damping: float = 0.02      # N m s / rad: a swing dies out in about a second
 
 
 def apple_colour(rng: np.random.Generator) -> tuple[float, float, float, float]:

@@ -73,8 +73,8 @@ POINT_SCENARIOS = {"paper-nonsingular": paper_nonsingular}
 # --- MuJoCo scenarios -----------------------------------------------------------------------------
 
 # A start whose servo path crosses the wrist singularity (q5 passes 0) halfway to the fruit.
-SINGULAR_START_Q_DEG = (-78.33, 113.7, 24.3, 222.0, -47.92, -0.11)
-SINGULAR_FRUIT_IN_CAM_M = (-0.0531, -0.0019, 0.3186)
+SINGULAR_START_Q_DEG = (-8.21, 78.16, -113.88, 35.71, 39.48, 29.87)
+SINGULAR_FRUIT_IN_CAM_M = (0.0561, 0.0003, 0.340)
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,9 +101,9 @@ class SimScenario:
 def _random_pushes(rng: np.random.Generator, body: str) -> tuple[Push, ...]:
     """One slow push during alignment and one during approach, random direction and strength."""
     pushes = []
-    for start_range, duration_range in (((0.3, 1.0), (0.6, 1.0)), ((1.6, 2.1), (0.4, 0.7))):
+    for start_range, duration_range in (((0.3, 1.0), (0.8, 1.4)), ((1.5, 2.0), (0.6, 1.0))):
         angle = rng.uniform(0.0, 2.0 * np.pi)
-        force = rng.uniform(0.15, 0.35)
+        force = rng.uniform(0.1, 0.25)
         pushes.append(Push(body, float(rng.uniform(*start_range)), float(rng.uniform(*duration_range)),
                            (float(force * np.cos(angle)), float(force * np.sin(angle)), 0.0)))
     return tuple(pushes)

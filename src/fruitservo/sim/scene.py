@@ -130,6 +130,7 @@ def build_scene(urdf_path: str | Path, cfg: FruitservoConfig, layout: SceneLayou
     spec.stat.extent = 2.0
     spec.visual.map.znear = 0.001   # near plane 2 mm: the fruit is 13 mm from the lens at the goal
     spec.visual.quality.shadowsize = 0
+    spec.visual.quality.offsamples = 0  # no multisampling: a 640 x 480 frame costs ~11 ms instead of ~30 on the CPU
     arm_joints = tuple(j.name for j in spec.joints)
     for body in spec.bodies:
         if body.name and body.name != "world":

@@ -68,6 +68,10 @@ class MujocoSim:
     def render(self) -> Array:
         """The camera's RGB image now, H x W x 3 uint8."""
         self._renderer.update_scene(self.data, camera=self.handles.camera, scene_option=self._vis)
+        flags = self._renderer.scene.flags
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
+            flags[flag] = 0  # each costs milliseconds per frame on a CPU renderer
         return self._renderer.render().copy()
 
     def T_world_cam(self) -> Array:

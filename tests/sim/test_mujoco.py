@@ -1,0 +1,119 @@
+"""The MuJoCo engine: scene, sensors, kinematics and closed loop on rendered images."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from fruitservo.config import FruitservoConfig, from_dict
+from fruitservo.geometry import T_from_xyz_rpy, invert_T, transform_point
+from fruitservo.runs import run_sim
+from fruitservo.sim.disturbance import Push, push_force
+from fruitservo.sim.scene import build_scene
+from fruitservo.sim.scenarios import SIM_SCENARIOS, sim_scenario
+from fruitservo.sim.world import MujocoSim
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return FruitservoConfig()
+
+
+@pytest.mark.parametrize("name", SIM_SCENARIOS)
+def test_every_scenario_loads_and_steps_without_warnings(jaka, cfg, name):
+    scenario = sim_scenario(name, jaka, cfg, seed=1)
+    with scenario.make_sim(jaka, cfg, render=False) as sim:
+        for _ in range(50):
+            sim.apply(np.full(6, 0.05))
+        assert all(w.number == 0 for w in sim.data.warning)
+        assert np.all(np.isfinite(sim.data.qpos))
+
+
+def test_simulator_kinematics_match_the_controllers(jaka, cfg):
+    scenario = sim_scenario("paper-nonsingular", jaka, cfg)
+    T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+    rng = np.random.default_rng(5)
+    with scenario.make_sim(jaka, cfg, render=False) as sim:
+        for _ in range(10):
+            q = rng.uniform(-2.5, 2.5, 6)
+            sim.data.qpos[sim._qadr] = q
+            mujoco.mj_forward(sim.model, sim.data)
+            assert np.max(np.abs(sim.T_world_cam() - jaka.T_base_ee(q) @ T_ee_cam)) < 1e-9
+
+
+def test_a_projected_point_lands_where_it_renders(jaka, cfg):
+    scenario = sim_scenario("paper-nonsingular", jaka, cfg)
+    spec, handles = build_scene(jaka.urdf_path, cfg, scenario.layout)
+    T_world_cam = jaka.T_base_ee(scenario.q0_rad) @ T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+    markers = [np.array([-0.06, 0.04, 0.2]), np.array([0.08, -0.05, 0.25]), np.array([0.0, 0.0, 0.15])]
+    spec.add_material(name="marker", rgba=[0, 0, 1, 1], emission=1.0, specular=0.0)
+    for k, p_cam in enumerate(markers):
+        spec.worldbody.add_geom(name=f"marker{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.003, 0, 0],
+                                pos=transform_point(T_world_cam, p_cam), material="marker")
+    with MujocoSim(spec.compile(), handles, cfg, scenario.q0_rad, scenario.laser, (), np.random.default_rng(0)) as sim:
+        image = sim.render().astype(int)
+    blue = (image[..., 2] > 200) & (image[..., 0] < 60) & (image[..., 1] < 60)
+    for p_cam in markers:
+        u, v = cfg.camera.f_px * p_cam[0] / p_cam[2] + 320.0, cfg.camera.f_px * p_cam[1] / p_cam[2] + 240.0
+        ys, xs = np.nonzero(blue[int(v) - 15:int(v) + 15, int(u) - 15:int(u) + 15])
+        assert len(xs) > 5
+        # pixel (i, j) covers [j, j+1) x [i, i+1): its centre is at j + 0.5
+        assert abs(xs.mean() + 0.5 + int(u) - 15 - u) < 1.0 and abs(ys.mean() + 0.5 + int(v) - 15 - v) < 1.0
+
+
+def test_the_rangefinder_matches_the_geometric_distance(jaka, cfg):
+    laser_free = dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg),
+                                     laser=dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg).laser,
+                                                               sigma_m=0.0, dropout=0.0))
+    with laser_free.make_sim(jaka, cfg, render=False) as sim:
+        radius = laser_free.layout.apples[0].radius_m
+        for step in range(40):  # walk the camera sideways until the beam crosses the apple
+            T_cam_world = invert_T(sim.T_world_cam())
+            c = transform_point(T_cam_world, sim.fruit_world_m())
+            dx, dy = c[0] - cfg.depth.laser_offset_m[0], c[1] - cfg.depth.laser_offset_m[1]
+            reading = sim.sense().laser_range_m
+            if dx * dx + dy * dy < (0.8 * radius) ** 2:
+                assert reading == pytest.approx(c[2] - np.sqrt(radius**2 - dx * dx - dy * dy), abs=1e-6)
+                return
+            J = jaka.jacobian_base(sim.data.qpos[sim._qadr], np.array(cfg.hand_eye.xyz_m))
+            v_cam = np.array([dx, dy, 0.0]) * 2.0
+            sim.apply(np.linalg.solve(J, np.r_[sim.T_world_cam()[:3, :3] @ v_cam, 0, 0, 0]))
+    pytest.fail("the laser beam never reached the apple")
+
+
+def test_a_push_moves_the_apple_and_it_swings_back(jaka, cfg):
+    scenario = dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg),
+                                   pushes=(Push("apple0", 0.1, 0.6, (0.2, 0.0, 0.0)),))
+    with scenario.make_sim(jaka, cfg, render=False) as sim:
+        rest = sim.fruit_world_m()
+        moved = []
+        for _ in range(60):
+            sim.apply(np.zeros(6))
+            moved.append(sim.fruit_world_m()[0] - rest[0])
+        mass = sim.model.body("apple0").subtreemass[0]
+    apple = scenario.layout.apples[0]
+    lever = apple.stem_m + apple.radius_m
+    # static deflection of a sprung pendulum: F L = (m g L + k) theta
+    expected = lever * 0.2 * lever / (mass * 9.81 * lever + scenario.layout.stem_stiffness)
+    assert max(moved) == pytest.approx(expected, rel=0.3)
+    assert abs(moved[-1]) < 0.3 * max(moved)  # and the damped stem brings it back
+    assert push_force(scenario.pushes[0], 0.4)[0] == pytest.approx(0.2)
+    assert not np.any(push_force(scenario.pushes[0], 0.05))
+
+
+def test_closed_loop_on_rendered_images_reaches_the_fruit(jaka, tmp_path):
+    cfg = from_dict({})
+    run = run_sim(jaka, cfg, "paper-nonsingular", seed=0, out_dir=tmp_path, video=True)
+    s = run.summary
+    assert s.success and s.status == "reached"
+    assert s.error_mm <= 2.0 and 2.2 <= s.motion_time_s <= 3.0
+    for name in ("summary.json", "telemetry.csv", "config.toml", "camera.mp4", "fig07_path.png", "fig13_singular_value.png"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_a_seeded_run_is_repeatable(jaka):
+    cfg = from_dict({})
+    a = run_sim(jaka, cfg, "disturbed", seed=4).record
+    b = run_sim(jaka, cfg, "disturbed", seed=4).record
+    assert [dataclasses.astuple(t) for t in a.telemetry] == [dataclasses.astuple(t) for t in b.telemetry]
