@@ -29,3 +29,11 @@ def push_force(push: Push, t_s: float) -> Array:
     if not 0.0 <= phase <= 1.0:
         return np.zeros(3)
     return np.array(push.force_n) * 0.5 * (1.0 - math.cos(2.0 * math.pi * phase))
+
+
+def quasi_static_offset(pushes: tuple[Push, ...], t_s: float, stiffness_n_m: float) -> Array:
+    """How far slow pushes hold a sprung fruit off its rest place at ``t_s``, m (force / stiffness)."""
+    total = np.zeros(3)
+    for push in pushes:
+        total += push_force(push, t_s)
+    return total / stiffness_n_m

@@ -1,6 +1,6 @@
 """Point simulator: the fast closed-loop engine for tests and campaigns.
 
-A spherical fruit fixed in the world; the arm integrates the commanded joint velocities with one
+A spherical fruit in the world (slow pushes hold it off its rest place quasi-statically); the arm integrates the commanded joint velocities with one
 control period of delay (a command computed at cycle k moves the arm during cycle k + 1); the
 camera sees the sphere analytically; the laser measures the distance along its beam to the
 sphere's surface. Randomness comes from the caller's seeded generator only.
@@ -17,7 +17,11 @@ from fruitservo.config import FruitservoConfig
 from fruitservo.control.servo import FruitObservation
 from fruitservo.geometry import Array, T_from_xyz_rpy, invert_T, transform_point
 from fruitservo.robot.arm import Arm
+from fruitservo.sim.disturbance import Push, quasi_static_offset
 from fruitservo.sim.sensors import LaserNoise, SensorFrame
+
+# A 0.35 kg apple on an 8 cm stem-and-fruit lever resists a slow sideways push like a spring of m g / L.
+FRUIT_STIFFNESS_N_M = 45.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -58,9 +62,11 @@ class PointSim:
 
     def __init__(
         self, arm: Arm, cfg: FruitservoConfig, q0_rad: Array, fruit_world_m: Array, fruit_radius_m: float,
-        noise: PointSensorNoise, rng: np.random.Generator,
+        noise: PointSensorNoise, rng: np.random.Generator, pushes: tuple[Push, ...] = (),
+        fruit_stiffness_n_m: float = FRUIT_STIFFNESS_N_M,
     ) -> None:
         self.arm, self.cfg, self.noise, self.rng = arm, cfg, noise, rng
+        self.pushes, self.fruit_stiffness_n_m = pushes, fruit_stiffness_n_m
         self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
         self.fruit_world_m = np.asarray(fruit_world_m, dtype=float)
         self.fruit_radius_m = fruit_radius_m
@@ -75,7 +81,8 @@ class PointSim:
     def sense(self) -> SensorFrame:
         """Camera observation, laser range and joint angles now, with the truth."""
         cam = self.cfg.camera
-        c_cam = transform_point(invert_T(self.T_world_cam()), self.fruit_world_m)
+        fruit = self.fruit_world_m + quasi_static_offset(self.pushes, self.t_s, self.fruit_stiffness_n_m)
+        c_cam = transform_point(invert_T(self.T_world_cam()), fruit)
         observation = None
         projected = project_sphere(c_cam, self.fruit_radius_m, cam.f_px, cam.u0_px, cam.v0_px)
         if projected is not None:

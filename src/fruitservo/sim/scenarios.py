@@ -1,4 +1,10 @@
-"""Named, seeded scenarios for the point engine and the MuJoCo engine (SPEC section 11)."""
+"""Named, seeded scenarios for the point engine and the MuJoCo engine (SPEC section 11).
+
+A scenario fixes the start pose and where the target fruit hangs. With ``randomize`` a trial draws
+what the scenario lets vary from its seed (fruit true radius around r_a, the fruit's place around
+the nominal start, sensor noise, push timing and strength); the draws are kept in ``draws`` so a
+campaign table can show them.
+"""
 
 from __future__ import annotations
 
@@ -18,84 +24,46 @@ from fruitservo.sim.sensors import LaserNoise
 if TYPE_CHECKING:
     from fruitservo.sim.world import MujocoSim
 
-SIM_LASER = LaserNoise(sigma_m=0.0005, dropout=0.02, max_range_m=1.0)  # an RS485 laser of the bench's class
-
 # A JAKA Zu 3 start far from its singularities (smallest singular value 0.63 in mm units, and no
 # lower on the way to the fruit): elbow folded back, the camera 0.23 m up looking forward along ~+x.
 PAPER_START_Q_DEG = (0.0, 163.8, 56.2, -28.0, 106.5, 0.0)
 # SPEC section 11: the fruit centre in the start camera frame (du ~ +64 px, dv ~ -48 px, r ~ 61 px).
 PAPER_FRUIT_IN_CAM_M = (0.050, -0.037, 0.340)
+# A start whose servo path crosses the wrist singularity (q5 passes 0) on the way to the fruit.
+SINGULAR_START_Q_DEG = (-8.21, 78.16, -113.88, 35.71, 39.48, 29.87)
+SINGULAR_FRUIT_IN_CAM_M = (0.0561, 0.0003, 0.340)
+
+SIM_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard")
+POINT_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed")  # orchard needs images
+SIM_LASER = LaserNoise(sigma_m=0.0005, dropout=0.02, max_range_m=1.0)  # an RS485 laser of the bench's class
+FRUIT_JITTER_M = (0.008, 0.008, 0.015)  # spread of the fruit's place in the start camera frame when randomised
 
 
-@dataclass(frozen=True, slots=True)
-class Scenario:
-    """Everything a trial needs besides the servo: start, fruit, sensor noise, seed."""
+def _start(name: str, valid: tuple[str, ...]) -> tuple[Array, Array]:
+    if name not in valid:
+        raise ValueError(f"unknown scenario {name!r}: one of {', '.join(valid)}")
+    if name == "paper-singular":
+        return np.deg2rad(SINGULAR_START_Q_DEG), np.array(SINGULAR_FRUIT_IN_CAM_M)
+    return np.deg2rad(PAPER_START_Q_DEG), np.array(PAPER_FRUIT_IN_CAM_M)
 
-    name: str
-    q0_rad: Array
-    fruit_world_m: Array
-    fruit_radius_m: float
-    noise: PointSensorNoise = field(default_factory=PointSensorNoise)
-    seed: int = 0
 
-    def point_sim(self, arm: Arm, cfg: FruitservoConfig) -> PointSim:
-        """A fresh point engine for this scenario, its generator seeded by ``seed``."""
-        return PointSim(arm, cfg, self.q0_rad, self.fruit_world_m, self.fruit_radius_m, self.noise,
-                        np.random.default_rng(self.seed))
+def T_world_cam_at(arm: Arm, cfg: FruitservoConfig, q_rad: Array) -> Array:
+    """Camera pose in the world (the arm's base frame) at joint angles ``q_rad``."""
+    return arm.T_base_ee(q_rad) @ T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
 
 
 def fruit_ahead_of_camera(arm: Arm, cfg: FruitservoConfig, q0_rad: Array, fruit_cam_m: Array) -> Array:
     """World position of a fruit placed at ``fruit_cam_m`` in the camera frame of pose ``q0_rad``."""
-    T_world_cam = arm.T_base_ee(q0_rad) @ T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
-    return transform_point(T_world_cam, fruit_cam_m)
+    return transform_point(T_world_cam_at(arm, cfg, q0_rad), fruit_cam_m)
 
 
-def paper_nonsingular(
-    arm: Arm, cfg: FruitservoConfig, *, seed: int = 0, fruit_radius_m: float | None = None,
-    noise: PointSensorNoise | None = None,
-) -> Scenario:
-    """SPEC section 11: the fruit at (50, -37, 340) mm in the start camera frame, static, ideal sensors.
-
-    ``fruit_radius_m`` defaults to r_a (the radius the servo assumes); pass another to test eq. 7's
-    sensitivity to it.
-    """
-    q0 = np.deg2rad(PAPER_START_Q_DEG)
-    return Scenario(
-        "paper-nonsingular", q0, fruit_ahead_of_camera(arm, cfg, q0, np.array(PAPER_FRUIT_IN_CAM_M)),
-        cfg.depth.fruit_radius_m if fruit_radius_m is None else fruit_radius_m,
-        noise or PointSensorNoise(), seed,
-    )
-
-
-POINT_SCENARIOS = {"paper-nonsingular": paper_nonsingular}
-
-
-# --- MuJoCo scenarios -----------------------------------------------------------------------------
-
-# A start whose servo path crosses the wrist singularity (q5 passes 0) halfway to the fruit.
-SINGULAR_START_Q_DEG = (-8.21, 78.16, -113.88, 35.71, 39.48, 29.87)
-SINGULAR_FRUIT_IN_CAM_M = (0.0561, 0.0003, 0.340)
-
-
-@dataclass(frozen=True, slots=True)
-class SimScenario:
-    """A MuJoCo trial: start pose, orchard layout (``apples[0]`` is the target), pushes, laser, seed."""
-
-    name: str
-    q0_rad: Array
-    layout: SceneLayout
-    pushes: tuple[Push, ...]
-    laser: LaserNoise
-    seed: int
-
-    def make_sim(self, arm: Arm, cfg: FruitservoConfig, render: bool = True) -> MujocoSim:
-        """Build, compile and start the scene; close the returned simulator when done."""
-        from fruitservo.sim.scene import build_scene
-        from fruitservo.sim.world import MujocoSim
-
-        spec, handles = build_scene(arm.urdf_path, cfg, self.layout)
-        return MujocoSim(spec.compile(), handles, cfg, self.q0_rad, self.laser, self.pushes,
-                         np.random.default_rng([self.seed, 1]), render)
+def _draw_fruit(cfg: FruitservoConfig, fruit_cam: Array, rng: np.random.Generator, randomize: bool) -> tuple[Array, float, dict]:
+    """(fruit place in the start camera frame, true radius, draws)."""
+    r_a = cfg.depth.fruit_radius_m
+    radius = float(np.clip(rng.normal(r_a, 0.002), r_a - 0.005, r_a + 0.005))
+    jitter = rng.normal(0.0, FRUIT_JITTER_M) if randomize else np.zeros(3)
+    draws = {"fruit_radius_m": radius, "fruit_dx_m": jitter[0], "fruit_dy_m": jitter[1], "fruit_dz_m": jitter[2]}
+    return fruit_cam + jitter, radius, draws
 
 
 def _random_pushes(rng: np.random.Generator, body: str) -> tuple[Push, ...]:
@@ -109,23 +77,100 @@ def _random_pushes(rng: np.random.Generator, body: str) -> tuple[Push, ...]:
     return tuple(pushes)
 
 
-def sim_scenario(name: str, arm: Arm, cfg: FruitservoConfig, seed: int = 0) -> SimScenario:
-    """A named MuJoCo scenario, randomised by ``seed`` (fruit radius, colours, leaves, light, pushes)."""
+def _push_draws(pushes: tuple[Push, ...]) -> dict:
+    draws = {}
+    for k, push in enumerate(pushes):
+        draws[f"push{k}_start_s"] = push.start_s
+        draws[f"push{k}_duration_s"] = push.duration_s
+        draws[f"push{k}_force_n"] = float(np.linalg.norm(push.force_n))
+    return draws
+
+
+# --- point engine ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A point-engine trial: start, fruit, sensor noise, pushes, seed, and what was drawn."""
+
+    name: str
+    q0_rad: Array
+    fruit_world_m: Array
+    fruit_radius_m: float
+    noise: PointSensorNoise = field(default_factory=PointSensorNoise)
+    seed: int = 0
+    pushes: tuple[Push, ...] = ()
+    draws: dict = field(default_factory=dict)
+
+    def point_sim(self, arm: Arm, cfg: FruitservoConfig) -> PointSim:
+        """A fresh point engine for this scenario, its generator seeded by ``seed``."""
+        return PointSim(arm, cfg, self.q0_rad, self.fruit_world_m, self.fruit_radius_m, self.noise,
+                        np.random.default_rng([self.seed, 1]), self.pushes)
+
+
+def point_scenario(
+    name: str, arm: Arm, cfg: FruitservoConfig, seed: int = 0, *, randomize: bool = False,
+    fruit_radius_m: float | None = None, noise: PointSensorNoise | None = None,
+) -> Scenario:
+    """A named point-engine scenario. Without ``randomize`` the fruit has radius r_a (or
+    ``fruit_radius_m``) at its nominal place and the sensors are ideal (or ``noise``)."""
+    q0, fruit_cam = _start(name, POINT_SCENARIOS)
     rng = np.random.default_rng([seed, 0])
-    singular = name == "paper-singular"
-    q0 = np.deg2rad(SINGULAR_START_Q_DEG if singular else PAPER_START_Q_DEG)
-    fruit_cam = np.array(SINGULAR_FRUIT_IN_CAM_M if singular else PAPER_FRUIT_IN_CAM_M)
-    if name not in SIM_SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}: one of {', '.join(SIM_SCENARIOS)}")
-    T_world_cam = arm.T_base_ee(q0) @ T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
-    radius = float(np.clip(rng.normal(cfg.depth.fruit_radius_m, 0.002), cfg.depth.fruit_radius_m - 0.005,
-                           cfg.depth.fruit_radius_m + 0.005))
+    fruit_cam, radius, draws = _draw_fruit(cfg, fruit_cam, rng, randomize)
+    if not randomize:
+        radius, draws = cfg.depth.fruit_radius_m if fruit_radius_m is None else fruit_radius_m, {}
+    if randomize and noise is None:
+        laser = LaserNoise(sigma_m=float(rng.uniform(0.0003, 0.0015)), dropout=0.02, max_range_m=1.0)
+        noise = PointSensorNoise(pixel_sigma_px=float(rng.uniform(0.2, 1.0)), radius_sigma_px=float(rng.uniform(0.2, 1.0)),
+                                 laser=laser)
+        draws |= {"pixel_sigma_px": noise.pixel_sigma_px, "radius_sigma_px": noise.radius_sigma_px,
+                  "laser_sigma_m": laser.sigma_m}
+    pushes = _random_pushes(rng, "apple0") if name == "disturbed" else ()
+    return Scenario(name, q0, fruit_ahead_of_camera(arm, cfg, q0, fruit_cam), radius, noise or PointSensorNoise(),
+                    seed, pushes, draws | _push_draws(pushes))
+
+
+def paper_nonsingular(
+    arm: Arm, cfg: FruitservoConfig, *, seed: int = 0, fruit_radius_m: float | None = None,
+    noise: PointSensorNoise | None = None,
+) -> Scenario:
+    """SPEC section 11 on the point engine: the fruit at (50, -37, 340) mm in the start camera frame."""
+    return point_scenario("paper-nonsingular", arm, cfg, seed, fruit_radius_m=fruit_radius_m, noise=noise)
+
+
+# --- MuJoCo engine --------------------------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class SimScenario:
+    """A MuJoCo trial: start pose, orchard layout (``apples[0]`` is the target), pushes, laser, seed."""
+
+    name: str
+    q0_rad: Array
+    layout: SceneLayout
+    pushes: tuple[Push, ...]
+    laser: LaserNoise
+    seed: int
+    draws: dict = field(default_factory=dict)
+
+    def make_sim(self, arm: Arm, cfg: FruitservoConfig, render: bool = True) -> MujocoSim:
+        """Build, compile and start the scene; close the returned simulator when done."""
+        from fruitservo.sim.scene import build_scene
+        from fruitservo.sim.world import MujocoSim
+
+        spec, handles = build_scene(arm.urdf_path, cfg, self.layout)
+        return MujocoSim(spec.compile(), handles, cfg, self.q0_rad, self.laser, self.pushes,
+                         np.random.default_rng([self.seed, 1]), render)
+
+
+def sim_scenario(name: str, arm: Arm, cfg: FruitservoConfig, seed: int = 0, *, randomize: bool = False) -> SimScenario:
+    """A named MuJoCo scenario. The seed always draws the orchard (fruit radius, colours, leaves,
+    light, pushes); ``randomize`` also moves the fruit around its nominal place."""
+    q0, fruit_cam = _start(name, SIM_SCENARIOS)
+    rng = np.random.default_rng([seed, 0])
+    fruit_cam, radius, draws = _draw_fruit(cfg, fruit_cam, rng, randomize)
+    T_world_cam = T_world_cam_at(arm, cfg, q0)
     orchard = name == "orchard"
     layout = tree_layout(T_world_cam, transform_point(T_world_cam, fruit_cam), radius, rng,
                          n_other_apples=5 if orchard else 2, n_leaves=45 if orchard else 25, occlude=orchard,
                          f_px=cfg.camera.f_px)
     pushes = _random_pushes(rng, "apple0") if name == "disturbed" else ()
-    return SimScenario(name, q0, layout, pushes, SIM_LASER, seed)
-
-
-SIM_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard")
+    return SimScenario(name, q0, layout, pushes, SIM_LASER, seed, draws | _push_draws(pushes))
