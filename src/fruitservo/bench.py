@@ -80,7 +80,24 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
             "cycle_p99_ms": float(np.percentile(cycle_ms, 99)), "real_time_factor": sim_s / wall_s}
 
 
-def main(repeats: int = 20) -> None:
+def bench_campaign(trials: int = 200) -> dict[str, float]:
+    """Campaign throughput, trials per second: point engine on 1 and 2 workers, MuJoCo engine on 2."""
+    import tempfile
+    from pathlib import Path
+
+    from fruitservo.experiments.campaign import CampaignSpec, run_campaign
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for engine, workers, n in (("point", 1, trials), ("point", 2, trials), ("mujoco", 2, max(4, trials // 50))):
+            t0 = time.perf_counter()
+            run_campaign(CampaignSpec("paper-nonsingular", "continuous", n, engine=engine), Path(tmp) / f"{engine}{workers}",
+                         workers, progress=False)
+            out[f"{engine}_{workers}"] = n / (time.perf_counter() - t0)
+    return out
+
+
+def main(repeats: int = 20, campaign: bool = True) -> None:
     """Print every benchmark (``repeats`` runs of each)."""
     step = bench_servo_step(repeats)
     print(f"Servo.step: median {step['median_us']:.1f} us, p99 {step['p99_us']:.1f} us over {int(step['steps'])} steps "
@@ -90,3 +107,7 @@ def main(repeats: int = 20) -> None:
     print(f"MuJoCo engine: {sim['render_ms']:.1f} ms per rendered 640 x 480 frame, {sim['cycle_ms']:.1f} ms per control "
           f"cycle (p99 {sim['cycle_p99_ms']:.1f} ms) with rendering and perception, "
           f"{sim['real_time_factor']:.1f} x faster than real time")
+    if campaign:
+        c = bench_campaign(max(20, repeats * 10))
+        print(f"campaigns: point engine {c['point_1']:.1f} trials/s on 1 worker, {c['point_2']:.1f} on 2 "
+              f"(x{c['point_2'] / c['point_1']:.2f}); MuJoCo engine {c['mujoco_2']:.2f} trials/s on 2 workers")

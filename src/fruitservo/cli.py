@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -82,11 +83,68 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0 if run.summary.success else 1
 
 
+def _overrides(path: str | None) -> dict:
+    """A TOML file's overrides as a plain dict (validated), for campaigns that ship them to workers."""
+    if path is None:
+        return {}
+    import tomllib
+
+    load_config(path)  # refuse bad values before any trial runs
+    with open(path, "rb") as fh:
+        return tomllib.load(fh)
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """N seeded trials on local processes or a Dask cluster."""
+    from fruitservo.experiments.campaign import CampaignSpec, run_campaign
+
+    spec = CampaignSpec(args.scenario, args.method, args.trials, args.seed, args.engine, _overrides(args.config))
+    out = Path(args.out or f"runs/campaign-{args.scenario}-{args.method}-{args.engine}-seed{args.seed}")
+    result = run_campaign(spec, out, args.workers, args.scheduler)
+    s = result.summary
+    print(f"{s['trials']} trials of {args.scenario} with {args.method} on the {args.engine} engine: "
+          f"success {s['success_rate']:.1%}, statuses {s['statuses']}")
+    e, t = s["error_mm"], s["motion_time_s"]
+    print(f"error mean {e['mean']:.2f} mm, median {e['median']:.2f}, p95 {e['p95']:.2f}, max {e['max']:.2f}; "
+          f"share under 4 mm {s['share_under_4mm']:.1%}")
+    for axis in ("x", "y", "z"):
+        a = s[f"error_{axis}_mm"]
+        print(f"  {axis.upper()}: mean {a['mean']:+.2f}, max |.| {a['max_abs']:.2f}, variance {a['variance']:.2f} mm")
+    print(f"motion time mean {t['mean']:.2f} s, median {t['median']:.2f}, p95 {t['p95']:.2f}, range {t['min']:.2f}-{t['max']:.2f}")
+    print(f"{s['trials_run_now']} trials run now in {s['wall_time_s']:.1f} s ({s['workers']} workers); table {result.table_path}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """The same seeds for every method: table and box plots."""
+    from fruitservo.experiments.compare import compare_methods, markdown_table
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for method in methods:
+        if method not in METHODS:
+            raise ConfigError("--methods", method, f"a comma-separated list of {', '.join(METHODS)}")
+    out = Path(args.out or f"runs/compare-{args.scenario}-{args.engine}-seed{args.seed}")
+    table = compare_methods(args.scenario, methods, args.trials, out, args.seed, args.engine, args.workers,
+                            args.scheduler, _overrides(args.config))
+    print(markdown_table(table))
+    print(f"box plots: {out / 'compare.png'}")
+    return 0
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    """The paper's experiments with a report."""
+    from fruitservo.experiments.paper import run_paper_experiments
+
+    report = run_paper_experiments(Path(args.out), args.trials, args.workers, args.seed)
+    print(f"report written to {report}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Print the speed figures."""
     from fruitservo.bench import main as bench_main
 
-    bench_main(args.repeats)
+    bench_main(args.repeats, campaign=not args.no_campaign)
     return 0
 
 
@@ -132,8 +190,45 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print the summary as JSON")
     sim.set_defaults(func=cmd_sim)
 
+    campaign = sub.add_parser("campaign", help="many seeded trials, local processes or a Dask cluster")
+    campaign.add_argument("--scenario", default="paper-nonsingular",
+                          choices=("paper-nonsingular", "paper-singular", "disturbed", "orchard"))
+    campaign.add_argument("--method", choices=METHODS, default="continuous")
+    campaign.add_argument("--trials", type=int, default=100)
+    campaign.add_argument("--seed", type=int, default=0)
+    campaign.add_argument("--engine", choices=("point", "mujoco"), default="point")
+    where = campaign.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: all cores)")
+    where.add_argument("--scheduler", help="address of a Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    campaign.add_argument("--config", help="TOML file overriding the paper defaults")
+    campaign.add_argument("--out", help="campaign folder (resumed if it exists)")
+    campaign.set_defaults(func=cmd_campaign)
+
+    compare = sub.add_parser("compare", help="compare methods on the same seeded trials")
+    compare.add_argument("--scenario", default="paper-nonsingular",
+                         choices=("paper-nonsingular", "paper-singular", "disturbed", "orchard"))
+    compare.add_argument("--methods", default=",".join(METHODS))
+    compare.add_argument("--trials", type=int, default=100)
+    compare.add_argument("--seed", type=int, default=0)
+    compare.add_argument("--engine", choices=("point", "mujoco"), default="point")
+    where = compare.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    where.add_argument("--scheduler")
+    compare.add_argument("--config", help="TOML file overriding the paper defaults")
+    compare.add_argument("--out")
+    compare.set_defaults(func=cmd_compare)
+
+    experiment = sub.add_parser("experiment", help="the paper's experiments with a report")
+    experiment.add_argument("which", choices=("paper",))
+    experiment.add_argument("--trials", type=int, default=20)
+    experiment.add_argument("--seed", type=int, default=0)
+    experiment.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    experiment.add_argument("--out", default="runs/experiment-paper")
+    experiment.set_defaults(func=cmd_experiment)
+
     bench = sub.add_parser("bench", help="print speed figures")
     bench.add_argument("--repeats", type=int, default=20, help="closed-loop runs per figure")
+    bench.add_argument("--no-campaign", action="store_true", help="skip the campaign throughput figures")
     bench.set_defaults(func=cmd_bench)
 
     train = sub.add_parser("train-detector", help="train the YOLO apple detector (extra: train)")
@@ -152,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (ConfigError, FileNotFoundError) as exc:
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"fruitservo: {exc}", file=sys.stderr)
         return 2
 
