@@ -49,9 +49,7 @@ def bench_point_trial(repeats: int = 20) -> float:
 
 def bench_sim(repeats: int = 2) -> dict[str, float]:
     """MuJoCo engine: ms per rendered frame, ms per control cycle (render, perception, servo, physics), real-time factor."""
-    from fruitservo.perception.detect import ColorDetector
-    from fruitservo.perception.pipeline import FruitPerception
-    from fruitservo.perception.track import FruitLock
+    from fruitservo.perception.factory import make_perception
     from fruitservo.sim.scenarios import sim_scenario
 
     arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
@@ -63,7 +61,7 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
                 t0 = time.perf_counter()
                 sim.render()
                 render_ms.append((time.perf_counter() - t0) * 1e3)
-            servo, perception = Servo(arm, cfg), FruitPerception(ColorDetector(), FruitLock())
+            servo, perception = Servo(arm, cfg), make_perception(cfg.perception, cfg.camera)
             t_run = time.perf_counter()
             while True:
                 t0 = time.perf_counter()

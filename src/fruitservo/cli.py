@@ -11,9 +11,11 @@ from pathlib import Path
 from fruitservo.config import METHODS, ConfigError, FruitservoConfig, describe, from_dict, load_config, to_dict
 
 
-def _config_with_method(path: str | None, method: str | None) -> FruitservoConfig:
+def _config_with_method(path: str | None, method: str | None, detector: str | None = None) -> FruitservoConfig:
     cfg = load_config(path)
-    return from_dict({"control": {"method": method}}, cfg) if method else cfg
+    if method:
+        cfg = from_dict({"control": {"method": method}}, cfg)
+    return from_dict({"perception": {"detector": detector}}, cfg) if detector else cfg
 
 
 def cmd_config_show(args: argparse.Namespace) -> int:
@@ -71,7 +73,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from fruitservo.robot.arm import load_arm
     from fruitservo.runs import run_sim
 
-    cfg = _config_with_method(args.config, args.method)
+    cfg = _config_with_method(args.config, args.method, args.detector)
     out = Path(args.out or f"runs/{args.scenario}-{cfg.control.method}-seed{args.seed}")
     run = run_sim(load_arm(args.arm), cfg, args.scenario, args.seed, out, args.video, progress=not args.json)
     if args.json:
@@ -98,7 +100,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     """N seeded trials on local processes or a Dask cluster."""
     from fruitservo.experiments.campaign import CampaignSpec, run_campaign
 
-    spec = CampaignSpec(args.scenario, args.method, args.trials, args.seed, args.engine, _overrides(args.config))
+    overrides = _overrides(args.config)
+    if args.detector:
+        overrides.setdefault("perception", {})["detector"] = args.detector
+    spec = CampaignSpec(args.scenario, args.method, args.trials, args.seed, args.engine, overrides)
     out = Path(args.out or f"runs/campaign-{args.scenario}-{args.method}-{args.engine}-seed{args.seed}")
     result = run_campaign(spec, out, args.workers, args.scheduler)
     s = result.summary
@@ -187,6 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default) or a URDF path")
     sim.add_argument("--out", help="run folder (default runs/SCENARIO-METHOD-seedN)")
     sim.add_argument("--video", action="store_true", help="also write camera.mp4 with the detections drawn")
+    sim.add_argument("--detector", choices=("color", "yolo"), help="overrides perception.detector")
     sim.add_argument("--json", action="store_true", help="print the summary as JSON")
     sim.set_defaults(func=cmd_sim)
 
@@ -201,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: all cores)")
     where.add_argument("--scheduler", help="address of a Dask scheduler, e.g. tcp://10.0.0.5:8786")
     campaign.add_argument("--config", help="TOML file overriding the paper defaults")
+    campaign.add_argument("--detector", choices=("color", "yolo"), help="overrides perception.detector (mujoco engine)")
     campaign.add_argument("--out", help="campaign folder (resumed if it exists)")
     campaign.set_defaults(func=cmd_campaign)
 

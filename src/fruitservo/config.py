@@ -98,15 +98,16 @@ def _check_number(key: str, x: Any, rng: Range | None) -> None:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CameraParams(_Validated):
-    """Pinhole camera (SPEC section 10). Principal point defaults to the image centre."""
+    """Pinhole camera (SPEC section 10). Pixel coordinates follow OpenCV (pixel (i, j) has its centre at
+    (j, i)), so the image centre, the default principal point, is ((width - 1) / 2, (height - 1) / 2)."""
 
     _section: ClassVar[str] = "camera"
 
     width_px: int = _p(640, Range(16, 16384), "image width, px")
     height_px: int = _p(480, Range(16, 16384), "image height, px")
     f_px: float = _p(437.8666, POSITIVE, "focal length, px (both axes)")
-    u0_px: float = _p(320.0, NON_NEGATIVE, "principal point u, px")
-    v0_px: float = _p(240.0, NON_NEGATIVE, "principal point v, px")
+    u0_px: float = _p(319.5, NON_NEGATIVE, "principal point u, px (OpenCV pixel-centre convention)")
+    v0_px: float = _p(239.5, NON_NEGATIVE, "principal point v, px")
 
     def _check_relations(self) -> None:
         if self.u0_px >= self.width_px:
@@ -208,6 +209,31 @@ class HandEyeParams(_Validated):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class PerceptionParams(_Validated):
+    """Detector choice, YOLO thresholds and the paper's HSV segmentation (SPEC section 2)."""
+
+    _section: ClassVar[str] = "perception"
+    detector: str = _p("color", None, "color (HSV blobs) or yolo (ONNX model)")
+    model: str = _p("builtin", None, "YOLO ONNX file, or builtin for the shipped apple model")
+    class_id: int = _p(-1, Range(-1, 10000), "YOLO class to keep (-1: any; 47 is apple in COCO)")
+    score_threshold: float = _p(0.25, Range(0.0, 1.0), "YOLO score threshold")
+    iou_threshold: float = _p(0.45, Range(0.0, 1.0), "YOLO non-maximum suppression IoU threshold")
+    device: str = _p("cpu", None, "cpu or cuda (falls back to cpu when ONNX Runtime has no CUDA)")
+    h_low_max: int = _p(12, Range(0, 179), "red hue: H <= this (OpenCV's 0-179 scale) ...")
+    h_high_min: int = _p(165, Range(0, 179), "... or H >= this (red wraps around 0/180)")
+    s_min: int = _p(90, Range(0, 255), "saturation floor")
+    v_min: int = _p(50, Range(0, 255), "value floor")
+    erode_px: int = _p(3, Range(1, 31), "erosion kernel, px")
+    dilate_px: int = _p(3, Range(1, 31), "dilation kernel, px")
+
+    def _check_relations(self) -> None:
+        if self.detector not in ("color", "yolo"):
+            raise ConfigError("perception.detector", self.detector, "color or yolo")
+        if self.device not in ("cpu", "cuda"):
+            raise ConfigError("perception.device", self.device, "cpu or cuda")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class FruitservoConfig:
     """All parameters, one section per TOML table."""
 
@@ -217,6 +243,7 @@ class FruitservoConfig:
     singularity: SingularityParams = field(default_factory=SingularityParams)
     limits: LimitParams = field(default_factory=LimitParams)
     hand_eye: HandEyeParams = field(default_factory=HandEyeParams)
+    perception: PerceptionParams = field(default_factory=PerceptionParams)
 
 
 def from_dict(data: dict[str, Any], base: FruitservoConfig | None = None) -> FruitservoConfig:
@@ -284,5 +311,5 @@ def describe(cfg: FruitservoConfig) -> list[tuple[str, Any, str]]:
 
 __all__ = [
     "CameraParams", "ConfigError", "ControlParams", "DepthParams", "FruitservoConfig", "HandEyeParams",
-    "LimitParams", "METHODS", "SingularityParams", "describe", "from_dict", "load_config", "to_dict",
+    "LimitParams", "METHODS", "PerceptionParams", "SingularityParams", "describe", "from_dict", "load_config", "to_dict",
 ]

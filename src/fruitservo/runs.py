@@ -16,9 +16,8 @@ from fruitservo.config import FruitservoConfig, to_dict
 from fruitservo.control.servo import Servo, Telemetry
 from fruitservo.loop import TrialRecord, run_trial
 from fruitservo.metrics import TrialSummary, summarize
-from fruitservo.perception.detect import ColorDetector, Detector
+from fruitservo.perception.factory import make_perception
 from fruitservo.perception.pipeline import FruitPerception
-from fruitservo.perception.track import FruitLock
 from fruitservo.robot.arm import Arm
 from fruitservo.sim.scenarios import sim_scenario
 from fruitservo.sim.sensors import SensorFrame
@@ -117,11 +116,12 @@ def _fan_out(callbacks: list[Callable[[SensorFrame, Telemetry], None]]) -> Calla
 
 def run_sim(
     arm: Arm, cfg: FruitservoConfig, scenario: str, seed: int = 0, out_dir: Path | None = None, video: bool = False,
-    detector: Detector | None = None, progress: bool = False,
+    progress: bool = False, randomize: bool = False,
 ) -> SimRun:
-    """One MuJoCo pick on rendered images; writes the run folder when ``out_dir`` is given."""
-    spec = sim_scenario(scenario, arm, cfg, seed)
-    perception = FruitPerception(detector or ColorDetector(), FruitLock(principal_point_px=(cfg.camera.u0_px, cfg.camera.v0_px)))
+    """One MuJoCo pick on rendered images, perception as ``cfg.perception`` says; writes the run folder
+    when ``out_dir`` is given."""
+    spec = sim_scenario(scenario, arm, cfg, seed, randomize=randomize)
+    perception = make_perception(cfg.perception, cfg.camera)
     callbacks: list[Callable[[SensorFrame, Telemetry], None]] = []
     writer = None
     if out_dir is not None:

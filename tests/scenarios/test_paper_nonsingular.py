@@ -8,6 +8,7 @@ import pytest
 from conftest import commanded_vz_mm_s, run_paper
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.servo import Servo, Status
+from fruitservo.control.stages import Stage
 from fruitservo.loop import run_trial
 from fruitservo.metrics import summarize
 from fruitservo.sim.point import PointSensorNoise
@@ -44,17 +45,22 @@ def test_continuous_vz_has_no_jump_after_its_ramp_up(runs):
 
 
 def switch_jump_mm_s(record):
-    """Largest cycle-to-cycle change of commanded v_z after the ramp-up."""
+    """The step in commanded v_z where the depth source changes: how far a cycle's change departs from
+    the average of its neighbours' (the trend of the log law), around the entry to the approach stage."""
     vz = commanded_vz_mm_s(record)
-    vz = vz[np.isfinite(vz)]
-    return float(np.max(np.abs(np.diff(vz[int(np.argmax(vz[:20])) + 1:]))))
+    switch = next(i for i, t in enumerate(record.telemetry) if t.stage is Stage.APPROACH)
+    d = np.diff(vz)
+    return max(abs(d[k] - (d[k - 1] + d[k + 1]) / 2.0) for k in range(switch - 3, switch + 3))
 
 
-def test_with_a_fruit_10_percent_large_the_hard_switch_jumps_more(jaka):
-    big = 1.1 * FruitservoConfig().depth.fruit_radius_m
-    cont, _ = run_paper(jaka, "continuous", fruit_radius_m=big)
-    disc, _ = run_paper(jaka, "discontinuous", fruit_radius_m=big)
-    assert switch_jump_mm_s(disc) > switch_jump_mm_s(cont) + 5.0
+@pytest.mark.parametrize("scale", [1.1, 0.9])
+def test_with_a_fruit_10_percent_off_the_hard_switch_jumps_more(jaka, scale):
+    radius = scale * FruitservoConfig().depth.fruit_radius_m
+    cont, _ = run_paper(jaka, "continuous", fruit_radius_m=radius)
+    disc, _ = run_paper(jaka, "discontinuous", fruit_radius_m=radius)
+    exact, _ = run_paper(jaka, "discontinuous")
+    assert switch_jump_mm_s(disc) > 2.0 > 0.5 > switch_jump_mm_s(cont)
+    assert switch_jump_mm_s(exact) < 0.5  # with the radius right, the two depths agree and nothing jumps
 
 
 def test_same_seed_same_telemetry(jaka):

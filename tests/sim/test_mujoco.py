@@ -55,11 +55,11 @@ def test_a_projected_point_lands_where_it_renders(jaka, cfg):
         image = sim.render().astype(int)
     blue = (image[..., 2] > 200) & (image[..., 0] < 60) & (image[..., 1] < 60)
     for p_cam in markers:
-        u, v = cfg.camera.f_px * p_cam[0] / p_cam[2] + 320.0, cfg.camera.f_px * p_cam[1] / p_cam[2] + 240.0
+        u = cfg.camera.f_px * p_cam[0] / p_cam[2] + cfg.camera.u0_px
+        v = cfg.camera.f_px * p_cam[1] / p_cam[2] + cfg.camera.v0_px
         ys, xs = np.nonzero(blue[int(v) - 15:int(v) + 15, int(u) - 15:int(u) + 15])
         assert len(xs) > 5
-        # pixel (i, j) covers [j, j+1) x [i, i+1): its centre is at j + 0.5
-        assert abs(xs.mean() + 0.5 + int(u) - 15 - u) < 1.0 and abs(ys.mean() + 0.5 + int(v) - 15 - v) < 1.0
+        assert abs(xs.mean() + int(u) - 15 - u) < 1.0 and abs(ys.mean() + int(v) - 15 - v) < 1.0
 
 
 def test_the_rangefinder_matches_the_geometric_distance(jaka, cfg):

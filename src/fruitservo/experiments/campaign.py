@@ -78,14 +78,12 @@ def run_one(spec: CampaignSpec, index: int) -> dict:
         scenario = point_scenario(spec.scenario, arm, cfg, seed, randomize=True)
         record = run_trial(scenario.point_sim(arm, cfg), Servo(arm, cfg))
     elif spec.engine == "mujoco":
-        from fruitservo.perception.detect import ColorDetector
-        from fruitservo.perception.pipeline import FruitPerception
-        from fruitservo.perception.track import FruitLock
+        from fruitservo.perception.factory import make_perception
         from fruitservo.sim.scenarios import sim_scenario
 
         scenario = sim_scenario(spec.scenario, arm, cfg, seed, randomize=True)
         with scenario.make_sim(arm, cfg) as sim:
-            record = run_trial(sim, Servo(arm, cfg), FruitPerception(ColorDetector(), FruitLock()))
+            record = run_trial(sim, Servo(arm, cfg), make_perception(cfg.perception, cfg.camera))
     else:
         raise ValueError(f"unknown engine {spec.engine!r}: one of {', '.join(ENGINES)}")
     summary = summarize(record, cfg).as_dict()

@@ -5,15 +5,18 @@ from __future__ import annotations
 from fruitservo.control.servo import FruitObservation
 from fruitservo.geometry import Array
 from fruitservo.perception.detect import Box, Detector
-from fruitservo.perception.segment import CircleFit, FitParams, segment_and_fit
+from fruitservo.perception.segment import CircleFit, FitParams, PinholeIntrinsics, segment_and_fit
 from fruitservo.perception.track import FruitLock
 
 
 class FruitPerception:
     """The paper's perception chain (SPEC section 2) with a swappable detector."""
 
-    def __init__(self, detector: Detector, lock: FruitLock, fit_params: FitParams | None = None, max_boxes: int = 8) -> None:
-        self.detector, self.lock = detector, lock
+    def __init__(
+        self, detector: Detector, lock: FruitLock, fit_params: FitParams | None = None, max_boxes: int = 8,
+        camera: PinholeIntrinsics | None = None,
+    ) -> None:
+        self.detector, self.lock, self.camera = detector, lock, camera
         self.fit_params = fit_params or FitParams()
         self.max_boxes = max_boxes
         self.last_boxes: list[Box] = []
@@ -24,7 +27,7 @@ class FruitPerception:
         self.last_boxes = self.detector.detect(rgb)[: self.max_boxes]
         region = self.lock.search_region_px(t_s)
         boxes = self.last_boxes if region is None else [b for b in self.last_boxes if _overlaps(b, region)]
-        fits = [f for f in (segment_and_fit(rgb, b, self.fit_params) for b in boxes) if f is not None]
+        fits = [f for f in (segment_and_fit(rgb, b, self.fit_params, self.camera) for b in boxes) if f is not None]
         self.last_fit = self.lock.update(fits, t_s)
         if self.last_fit is None:
             return None

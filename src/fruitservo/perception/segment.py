@@ -1,9 +1,10 @@
 """The paper's segmentation and circle fit inside a detection box (SPEC section 2, steps 2-3).
 
 HSV threshold of the H channel (with S and V floors), erode then dilate, the outer contour of the
-largest region, then a robust circle fit: contour points on the image border or in concave
-stretches (an occluding leaf bites into the silhouette) are dropped, and a seeded RANSAC over the
-rest keeps a straight occluding edge from dragging the circle.
+largest region, then a robust fit: contour points on the image border or in concave stretches (an
+occluding leaf bites into the silhouette) are dropped, and a seeded RANSAC over the rest keeps a
+straight occluding edge from dragging the circle. Pixel coordinates follow OpenCV: pixel (i, j)
+has its centre at (j, i).
 """
 
 from __future__ import annotations
@@ -45,54 +46,98 @@ class CircleFit:
     quality: float
 
 
-def fit_circle_lsq(points: Array) -> tuple[float, float, float]:
-    """Algebraic least-squares circle (Kasa): (u, v, r) in px for an N x 2 array of points."""
+@dataclass(frozen=True, slots=True)
+class PinholeIntrinsics:
+    """What the sphere fit needs of the camera: focal length and principal point, px."""
+
+    f_px: float
+    u0_px: float
+    v0_px: float
+
+
+def _circle_design(points: Array, _: PinholeIntrinsics | None) -> tuple[Array, Array]:
+    """Kasa's linear circle model: [x, y, 1] . theta = x^2 + y^2."""
     x, y = points[:, 0], points[:, 1]
-    A = np.column_stack([x, y, np.ones_like(x)])
-    sol, *_ = np.linalg.lstsq(A, x * x + y * y, rcond=None)
-    u, v = sol[0] / 2.0, sol[1] / 2.0
-    return float(u), float(v), float(np.sqrt(max(sol[2] + u * u + v * v, 0.0)))
+    return np.column_stack([x, y, np.ones_like(x)]), x * x + y * y
 
 
-def _circle_through(p: Array) -> tuple[Array, Array]:
-    """Centres and radii of the circles through each triple of points, p of shape K x 3 x 2."""
-    a, b, c = p[:, 0], p[:, 1], p[:, 2]
-    d = 2.0 * (a[:, 0] * (b[:, 1] - c[:, 1]) + b[:, 0] * (c[:, 1] - a[:, 1]) + c[:, 0] * (a[:, 1] - b[:, 1]))
-    d = np.where(np.abs(d) < 1e-9, np.nan, d)
-    sa, sb, sc = (a * a).sum(1), (b * b).sum(1), (c * c).sum(1)
-    ux = (sa * (b[:, 1] - c[:, 1]) + sb * (c[:, 1] - a[:, 1]) + sc * (a[:, 1] - b[:, 1])) / d
-    uy = (sa * (c[:, 0] - b[:, 0]) + sb * (a[:, 0] - c[:, 0]) + sc * (b[:, 0] - a[:, 0])) / d
-    centres = np.column_stack([ux, uy])
-    return centres, np.linalg.norm(a - centres, axis=1)
+def _circle_residuals(theta: Array, points: Array, _: PinholeIntrinsics | None) -> tuple[Array, Array]:
+    """Distances (K x N, px) of the points from each of K circles, and the circles' (u, v, r)."""
+    u, v = theta[:, 0] / 2.0, theta[:, 1] / 2.0
+    with np.errstate(invalid="ignore"):
+        r = np.sqrt(theta[:, 2] + u * u + v * v)
+    d = np.hypot(points[None, :, 0] - u[:, None], points[None, :, 1] - v[:, None])
+    return np.abs(d - r[:, None]), np.column_stack([u, v, r])
 
 
-def robust_circle(points: Array, params: FitParams) -> CircleFit | None:
-    """RANSAC circle over edge points, refined by least squares on the inliers; ``None`` if untrustworthy."""
+def _rays(points: Array, cam: PinholeIntrinsics) -> Array:
+    rays = np.column_stack([(points[:, 0] - cam.u0_px) / cam.f_px, (points[:, 1] - cam.v0_px) / cam.f_px,
+                            np.ones(len(points))])
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+def _cone_design(points: Array, cam: PinholeIntrinsics | None) -> tuple[Array, Array]:
+    """Rays tangent to a sphere make one angle alpha with its centre direction c: ray . (c / cos alpha) = 1."""
+    return _rays(points, cam), np.ones(len(points))
+
+
+def _cone_residuals(theta: Array, points: Array, cam: PinholeIntrinsics | None) -> tuple[Array, Array]:
+    """Angular distances (K x N, in px at the focal length) of the edge rays from each of K cones, and
+    each cone's fruit centre (u, v) and the radius r that makes eq. 7 exact for it (r = f sin(alpha) / c_z)."""
+    norm = np.linalg.norm(theta, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = theta / norm[:, None]
+        alpha = np.arccos(np.where(norm > 1.0, 1.0 / norm, np.nan))
+        angle = np.arccos(np.clip(_rays(points, cam) @ c.T, -1.0, 1.0)).T
+        u = cam.f_px * c[:, 0] / c[:, 2] + cam.u0_px
+        v = cam.f_px * c[:, 1] / c[:, 2] + cam.v0_px
+        r = np.where(c[:, 2] > 0, cam.f_px * np.sin(alpha) / c[:, 2], np.nan)
+    return cam.f_px * np.abs(angle - alpha[:, None]), np.column_stack([u, v, r])
+
+
+def robust_circle(points: Array, params: FitParams, camera: PinholeIntrinsics | None = None) -> CircleFit | None:
+    """Seeded RANSAC over edge points, refined by least squares on the inliers; ``None`` if untrustworthy.
+
+    With the camera's intrinsics the model is exact for a sphere under perspective: the edge rays form
+    a cone around the fruit centre's direction, so (u, v) is the projection of the fruit's centre
+    even far off the optical axis or cut by the border, where the silhouette is an ellipse. Without
+    them (images of unknown cameras) it is a circle in the image plane.
+    """
     n = len(points)
     if n < params.min_points:
         return None
+    design, residuals = (_cone_design, _cone_residuals) if camera is not None else (_circle_design, _circle_residuals)
+    A, b = design(points, camera)
     rng = np.random.default_rng(n)  # seeded by the input: the same contour always gives the same circle
-    triples = points[rng.integers(0, n, size=(params.ransac_iterations, 3))]
-    centres, radii = _circle_through(triples)
-    dist = np.linalg.norm(points[None, :, :] - centres[:, None, :], axis=2)
-    band = params.inlier_px + 0.01 * radii
-    counts = np.where(np.isfinite(radii), (np.abs(dist - radii[:, None]) <= band[:, None]).sum(1), -1)
+    picks = rng.integers(0, n, size=(params.ransac_iterations, 3))
+    with np.errstate(all="ignore"):
+        dets = np.linalg.det(A[picks])
+        ok = np.abs(dets) > 1e-12
+        theta = np.full((len(picks), 3), np.nan)
+        theta[ok] = np.linalg.solve(A[picks[ok]], b[picks[ok]][..., None])[..., 0]
+    dist, circles = residuals(theta, points, camera)
+    band = params.inlier_px + 0.01 * circles[:, 2]
+    counts = np.where(np.isfinite(circles[:, 2]), (dist <= band[:, None]).sum(1), -1)
     best = int(np.argmax(counts))
-    inliers = points[np.abs(dist[best] - radii[best]) <= band[best]]
-    if len(inliers) < max(params.min_points, params.min_inlier_share * n):
+    inliers = dist[best] <= band[best]
+    if inliers.sum() < max(params.min_points, params.min_inlier_share * n):
         return None
-    u, v, r = fit_circle_lsq(inliers)
-    residual = np.abs(np.linalg.norm(inliers - [u, v], axis=1) - r)
-    inliers = inliers[residual <= params.inlier_px + 0.01 * r]
-    if len(inliers) < params.min_points:
-        return None
-    u, v, r = fit_circle_lsq(inliers)
-    angles = np.sort(np.arctan2(inliers[:, 1] - v, inliers[:, 0] - u))
+    for _ in range(2):  # least squares on the inliers, then again on the refined circle's inliers
+        refined = np.linalg.lstsq(A[inliers], b[inliers], rcond=None)[0][None]
+        dist_r, circle = residuals(refined, points, camera)
+        if not np.isfinite(circle[0, 2]):
+            return None
+        inliers = dist_r[0] <= params.inlier_px + 0.01 * circle[0, 2]
+        if inliers.sum() < params.min_points:
+            return None
+    u, v, r = (float(x) for x in circle[0])
+    kept = points[inliers]
+    angles = np.sort(np.arctan2(kept[:, 1] - v, kept[:, 0] - u))
     gaps = np.diff(np.concatenate([angles, angles[:1] + 2.0 * np.pi]))
     arc = 2.0 * np.pi - float(gaps.max())
     if arc < params.min_arc_rad:
         return None
-    quality = (len(inliers) / n) * min(1.0, arc / (2.0 * np.pi))
+    quality = (len(kept) / n) * min(1.0, arc / (2.0 * np.pi))
     return CircleFit(u, v, r, float(quality))
 
 
@@ -123,9 +168,11 @@ def fruit_edge_points(mask: Array, offset: tuple[int, int], image_shape: tuple[i
     return pts[keep]
 
 
-def segment_and_fit(rgb: Array, box: Box, params: FitParams | None = None) -> CircleFit | None:
-    """The fruit's circle inside ``box`` (grown by a margin), or ``None`` when no trustworthy fit."""
-    params = params or FitParams()
+def segment_box(rgb: Array, box: Box, params: FitParams) -> tuple[Array, tuple[int, int]] | None:
+    """The paper's segmentation inside ``box`` grown by a margin: HSV threshold, erode, dilate.
+
+    Returns the binary mask and its (x, y) offset in the image, or ``None`` for a degenerate box.
+    """
     h, w = rgb.shape[:2]
     mx, my = params.box_margin * (box.x1 - box.x0), params.box_margin * (box.y1 - box.y0)
     x0, y0 = max(0, int(box.x0 - mx)), max(0, int(box.y0 - my))
@@ -136,4 +183,23 @@ def segment_and_fit(rgb: Array, box: Box, params: FitParams | None = None) -> Ci
     mask = red_mask(hsv, params.thresholds)
     mask = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (params.erode_px, params.erode_px)))
     mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (params.dilate_px, params.dilate_px)))
-    return robust_circle(fruit_edge_points(mask, (x0, y0), (h, w), params), params)
+    return mask, (x0, y0)
+
+
+def fit_mask(
+    mask: Array, offset: tuple[int, int], image_hw: tuple[int, int], params: FitParams,
+    camera: PinholeIntrinsics | None = None,
+) -> CircleFit | None:
+    """The fruit's circle from a segmented mask, or ``None`` when no trustworthy fit."""
+    return robust_circle(fruit_edge_points(mask, offset, image_hw, params), params, camera)
+
+
+def segment_and_fit(
+    rgb: Array, box: Box, params: FitParams | None = None, camera: PinholeIntrinsics | None = None
+) -> CircleFit | None:
+    """The fruit's circle inside ``box`` (grown by a margin), or ``None`` when no trustworthy fit."""
+    params = params or FitParams()
+    segmented = segment_box(rgb, box, params)
+    if segmented is None:
+        return None
+    return fit_mask(*segmented, rgb.shape[:2], params, camera)

@@ -38,7 +38,7 @@ class LockParams:
 class FruitLock:
     """Stateful target lock over per-frame candidate circles."""
 
-    def __init__(self, params: LockParams | None = None, principal_point_px: tuple[float, float] = (320.0, 240.0)) -> None:
+    def __init__(self, params: LockParams | None = None, principal_point_px: tuple[float, float] = (319.5, 239.5)) -> None:
         self.params = params or LockParams()
         self.principal_point_px = principal_point_px
         self.reset()

@@ -35,16 +35,16 @@ class PointSensorNoise:
 
 
 def project_sphere(c_cam_m: Array, radius_m: float, f_px: float, u0_px: float, v0_px: float) -> tuple[float, float, float] | None:
-    """Image centre (u, v) and apparent radius r of a sphere, px; ``None`` behind or around the camera.
+    """What the perception chain reports for a sphere, px; ``None`` when the camera is behind or inside it.
 
-    The radius is that of the sphere's tangent cone, f tan(asin(R / D)) = f R / sqrt(D^2 - R^2),
-    D being the distance to the centre: the size a camera really sees, which eq. 7 approximates.
+    The sphere fit (``perception.segment``) recovers the projection of the fruit's centre and the
+    radius for which eq. 7 is exact, f R / z; the point engine gives the same, so the two engines
+    differ only by what rendering and segmentation add.
     """
     x, y, z = (float(a) for a in c_cam_m)
-    d_sq = x * x + y * y + z * z
-    if z <= radius_m or d_sq <= radius_m * radius_m:
+    if z <= radius_m or x * x + y * y + z * z <= radius_m * radius_m:
         return None
-    return f_px * x / z + u0_px, f_px * y / z + v0_px, f_px * radius_m / math.sqrt(d_sq - radius_m * radius_m)
+    return f_px * x / z + u0_px, f_px * y / z + v0_px, f_px * radius_m / z
 
 
 def laser_range_to_sphere(c_cam_m: Array, radius_m: float, laser_offset_m: tuple[float, float]) -> float | None:

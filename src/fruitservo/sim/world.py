@@ -30,7 +30,7 @@ class MujocoSim:
         laser: LaserNoise, pushes: tuple[Push, ...], rng: np.random.Generator, render: bool = True,
     ) -> None:
         cam = cfg.camera
-        if abs(cam.u0_px - cam.width_px / 2) > 1e-9 or abs(cam.v0_px - cam.height_px / 2) > 1e-9:
+        if abs(cam.u0_px - (cam.width_px - 1) / 2) > 1e-9 or abs(cam.v0_px - (cam.height_px - 1) / 2) > 1e-9:
             raise ValueError("the MuJoCo camera renders with the principal point at the image centre")
         self.model, self.handles, self.cfg, self.laser, self.pushes, self.rng = model, handles, cfg, laser, pushes, rng
         self.data = mujoco.MjData(model)

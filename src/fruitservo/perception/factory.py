@@ -1,0 +1,42 @@
+"""Build the perception chain the configuration asks for."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from fruitservo.config import CameraParams, PerceptionParams
+from fruitservo.perception.detect import ColorDetector, Detector, HsvThresholds
+from fruitservo.perception.pipeline import FruitPerception
+from fruitservo.perception.segment import FitParams, PinholeIntrinsics
+from fruitservo.perception.track import FruitLock
+
+BUILTIN_MODEL = "apple_yolov8n.onnx"
+
+
+def builtin_model_path() -> Path:
+    """The apple detector shipped with the package."""
+    return Path(str(resources.files("fruitservo.perception") / "models" / BUILTIN_MODEL))
+
+
+def thresholds(params: PerceptionParams) -> HsvThresholds:
+    """The HSV thresholds of the configuration."""
+    return HsvThresholds(h_low_max=params.h_low_max, h_high_min=params.h_high_min, s_min=params.s_min, v_min=params.v_min)
+
+
+def make_detector(params: PerceptionParams) -> Detector:
+    """The colour detector or a YOLO ONNX detector (the shipped model for ``model = "builtin"``)."""
+    if params.detector == "color":
+        return ColorDetector(thresholds(params))
+    from fruitservo.perception.yolo import YoloOnnxDetector
+
+    model = builtin_model_path() if params.model == "builtin" else Path(params.model)
+    return YoloOnnxDetector(model, score_threshold=params.score_threshold, iou_threshold=params.iou_threshold,
+                            class_id=None if params.class_id < 0 else params.class_id, device=params.device)
+
+
+def make_perception(params: PerceptionParams, camera: CameraParams) -> FruitPerception:
+    """Detector, segmentation and fit, and the fruit lock, from the configuration."""
+    fit = FitParams(thresholds=thresholds(params), erode_px=params.erode_px, dilate_px=params.dilate_px)
+    lock = FruitLock(principal_point_px=(camera.u0_px, camera.v0_px))
+    return FruitPerception(make_detector(params), lock, fit, camera=PinholeIntrinsics(camera.f_px, camera.u0_px, camera.v0_px))
