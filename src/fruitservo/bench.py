@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -78,6 +79,39 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
             "cycle_p99_ms": float(np.percentile(cycle_ms, 99)), "real_time_factor": sim_s / wall_s}
 
 
+def bench_perception(repeats: int = 30) -> dict[str, dict[str, float]]:
+    """Per-stage perception time on a rendered 640 x 480 frame of paper-nonsingular, ms (median)."""
+    from fruitservo.perception.factory import builtin_model_path, make_detector
+    from fruitservo.perception.segment import FitParams, PinholeIntrinsics, fit_mask, segment_box
+    from fruitservo.sim.scenarios import sim_scenario
+
+    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    with sim_scenario("paper-nonsingular", arm, cfg).make_sim(arm, cfg) as sim:
+        frame = sim.render()
+    cam = PinholeIntrinsics(cfg.camera.f_px, cfg.camera.u0_px, cfg.camera.v0_px)
+    params, results = FitParams(), {}
+    detectors = {"color": cfg.perception}
+    if builtin_model_path().exists():
+        detectors["yolo"] = dataclasses.replace(cfg.perception, detector="yolo")
+    for name, perception_params in detectors.items():
+        detector = make_detector(perception_params)
+        times = {"detector": [], "segmentation": [], "fit": []}
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            boxes = detector.detect(frame)
+            t1 = time.perf_counter()
+            segmented = segment_box(frame, boxes[0], params) if boxes else None
+            t2 = time.perf_counter()
+            if segmented is not None:
+                fit_mask(*segmented, frame.shape[:2], params, cam)
+            t3 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2)):
+                times[key].append(dt * 1e3)
+        results[name] = {k: float(np.median(v)) for k, v in times.items()}
+        results[name]["total"] = sum(results[name].values())
+    return results
+
+
 def bench_campaign(trials: int = 200) -> dict[str, float]:
     """Campaign throughput, trials per second: point engine on 1 and 2 workers, MuJoCo engine on 2."""
     import tempfile
@@ -105,6 +139,9 @@ def main(repeats: int = 20, campaign: bool = True) -> None:
     print(f"MuJoCo engine: {sim['render_ms']:.1f} ms per rendered 640 x 480 frame, {sim['cycle_ms']:.1f} ms per control "
           f"cycle (p99 {sim['cycle_p99_ms']:.1f} ms) with rendering and perception, "
           f"{sim['real_time_factor']:.1f} x faster than real time")
+    for name, t in bench_perception().items():
+        print(f"perception ({name}) on a 640 x 480 frame: detector {t['detector']:.2f} ms, segmentation "
+              f"{t['segmentation']:.2f} ms, fit {t['fit']:.2f} ms, total {t['total']:.2f} ms")
     if campaign:
         c = bench_campaign(max(20, repeats * 10))
         print(f"campaigns: point engine {c['point_1']:.1f} trials/s on 1 worker, {c['point_2']:.1f} on 2 "

@@ -145,6 +145,29 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval_perception(args: argparse.Namespace) -> int:
+    """Detection precision, recall, mAP@0.5 and the fit against the boxes on a YOLO-format folder."""
+    from fruitservo.config import PerceptionParams
+    from fruitservo.perception.evaluate import evaluate
+    from fruitservo.perception.factory import make_detector
+
+    params = PerceptionParams(detector=args.detector, model=args.model or "builtin",
+                              score_threshold=args.score_threshold, class_id=args.class_id)
+    report = evaluate(Path(args.images), Path(args.labels), make_detector(params))
+    if args.json:
+        print(json.dumps(report.as_dict(), indent=2))
+        return 0
+    r = report
+    print(f"{r.images} images, {r.labelled_fruit} labelled fruit, {r.detections} detections ({args.detector})")
+    print(f"precision {r.precision:.3f}, recall {r.recall:.3f}, mAP@0.5 {r.map50:.3f}")
+    print(f"fit of {r.fitted} matched fruit against the boxes: centre error median {r.centre_error_median_px:.2f} px "
+          f"(p90 {r.centre_error_p90_px:.2f}), radius error median {r.radius_error_median_pct:.1f} % "
+          f"(p90 {r.radius_error_p90_pct:.1f}) of (w + h) / 4")
+    print(f"per image: detector {r.detect_ms:.1f} ms, segmentation {r.segment_ms:.1f} ms, fit {r.fit_ms:.1f} ms, "
+          f"total {r.total_ms:.1f} ms")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Print the speed figures."""
     from fruitservo.bench import main as bench_main
@@ -232,6 +255,16 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     experiment.add_argument("--out", default="runs/experiment-paper")
     experiment.set_defaults(func=cmd_experiment)
+
+    evalp = sub.add_parser("eval-perception", help="detection and fit figures on a YOLO-format labelled folder")
+    evalp.add_argument("images")
+    evalp.add_argument("labels")
+    evalp.add_argument("--detector", choices=("yolo", "color"), default="yolo")
+    evalp.add_argument("--model", help="YOLO ONNX file (default: the shipped apple model)")
+    evalp.add_argument("--score-threshold", type=float, default=0.25)
+    evalp.add_argument("--class-id", type=int, default=-1, help="YOLO class to keep (-1: any)")
+    evalp.add_argument("--json", action="store_true")
+    evalp.set_defaults(func=cmd_eval_perception)
 
     bench = sub.add_parser("bench", help="print speed figures")
     bench.add_argument("--repeats", type=int, default=20, help="closed-loop runs per figure")

@@ -1,0 +1,116 @@
+"""Segmentation and sphere fit on rendered frames with known truth; the fruit lock on a swinging pair."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fruitservo.sim  # noqa: F401  (selects the offscreen GL backend before mujoco loads)
+from fruitservo.config import CameraParams
+from fruitservo.perception.detect import ColorDetector
+from fruitservo.perception.evaluate import evaluate
+from fruitservo.perception.segment import CircleFit, PinholeIntrinsics, segment_and_fit
+from fruitservo.perception.track import FruitLock, LockParams, LockState
+from fruitservo.sim.views import render_view, view_truth
+
+CAM = CameraParams()
+INTRINSICS = PinholeIntrinsics(CAM.f_px, CAM.u0_px, CAM.v0_px)
+R = 0.047
+
+
+def fit_errors(c_cam, rng, leaf=False):
+    image = render_view(np.array(c_cam), R, CAM, rng, leaf_third=leaf)
+    truth = view_truth(np.array(c_cam), R, CAM)
+    fits = [f for f in (segment_and_fit(image, b, camera=INTRINSICS) for b in ColorDetector().detect(image)) if f]
+    assert fits, f"no fit for a fruit at {c_cam}"
+    fit = min(fits, key=lambda f: math.hypot(f.u_px - truth.u_px, f.v_px - truth.v_px))
+    return math.hypot(fit.u_px - truth.u_px, fit.v_px - truth.v_px), abs(fit.r_px - truth.r_px) / truth.r_px
+
+
+def test_unoccluded_fruit_from_90_to_600_mm():
+    rng = np.random.default_rng(1)
+    centre, radius = [], []
+    for z in (0.09, 0.12, 0.2, 0.3, 0.45, 0.6):
+        r_px = CAM.f_px * R / z
+        room = max(0.0, 230.0 - r_px) * z / CAM.f_px  # stay inside the image
+        for _ in range(3):
+            e_c, e_r = fit_errors([rng.uniform(-room, room), rng.uniform(-room, room), z], rng)
+            centre.append(e_c)
+            radius.append(e_r)
+    assert np.median(centre) <= 1.0 and np.median(radius) <= 0.03
+    assert max(centre) <= 1.5 and max(radius) <= 0.04
+
+
+@pytest.mark.parametrize("z", [0.15, 0.3, 0.5])
+def test_a_third_hidden_by_a_leaf(z):
+    e_c, e_r = fit_errors([0.01 * z / 0.3, -0.01 * z / 0.3, z], np.random.default_rng(2), leaf=True)
+    assert e_c <= 3.0 and e_r <= 0.05
+
+
+@pytest.mark.parametrize(("z", "edge"), [(0.15, "right"), (0.3, "left"), (0.3, "bottom")])
+def test_a_third_cut_by_the_image_border(z, edge):
+    r_px = CAM.f_px * R / z
+    # a third of the diameter (2 r / 3) beyond the edge: the centre sits r / 3 inside it
+    u = {"right": CAM.width_px - r_px / 3, "left": r_px / 3}.get(edge, CAM.u0_px)
+    v = CAM.height_px - r_px / 3 if edge == "bottom" else CAM.v0_px
+    c = [(u - CAM.u0_px) * z / CAM.f_px, (v - CAM.v0_px) * z / CAM.f_px, z]
+    e_c, e_r = fit_errors(c, np.random.default_rng(3))
+    assert e_c <= 3.0 and e_r <= 0.05
+
+
+def test_the_fit_refuses_a_fruit_that_fills_the_image():
+    image = render_view(np.array([0.0, 0.0, 0.065]), R, CAM, np.random.default_rng(4))
+    fits = [segment_and_fit(image, b, camera=INTRINSICS) for b in ColorDetector().detect(image)]
+    assert all(f is None for f in fits)
+
+
+def swinging_pair(t):
+    """Two neighbouring apples seen while approaching, the target swinging: (target, neighbour) circles."""
+    grow = 1.0 + 0.6 * t
+    target = CircleFit(320 + 25 * math.sin(5 * t), 240 + 8 * math.cos(5 * t), 45 * grow, 0.9)
+    neighbour = CircleFit(320 + 105 * grow, 250, 42 * grow, 0.9)
+    return target, neighbour
+
+
+def test_the_lock_never_switches_to_the_neighbour_and_reports_lost():
+    rng = np.random.default_rng(5)
+    lock = FruitLock(LockParams(lost_after_s=0.3))
+    for k in range(50):
+        t = 0.04 * k
+        target, neighbour = swinging_pair(t)
+        candidates = [neighbour] if rng.random() < 0.15 else [target, neighbour]  # missed detections
+        rng.shuffle(candidates)
+        seen = lock.update(candidates, t)
+        if seen is not None:
+            assert seen is target, f"switched to the neighbour at t = {t:.2f} s"
+    assert lock.state is LockState.LOCKED
+    for k in range(50, 70):  # the target leaves the view; only the neighbour remains
+        t = 0.04 * k
+        assert lock.update([swinging_pair(t)[1]], t) is None
+    assert lock.state is LockState.LOST
+    assert lock.update([swinging_pair(3.0)[0]], 3.0) is None  # lost stays lost until reset
+    lock.reset()
+    assert lock.update([swinging_pair(3.0)[1]], 3.0) is not None
+
+
+def test_first_choice_is_nearest_the_centre_or_largest():
+    near, big = CircleFit(330, 250, 30, 1), CircleFit(100, 100, 80, 1)
+    assert FruitLock().update([big, near], 0.0) is near
+    assert FruitLock(LockParams(choose="largest")).update([near, big], 0.0) is big
+
+
+DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "apple-bbch81"
+
+
+@pytest.mark.skipif(not DATASET.exists(), reason="the shared orchard dataset is not beside this checkout")
+def test_evaluation_on_real_orchard_images(tmp_path):
+    images = sorted((DATASET / "images").glob("DSC_1052_*.jpg"))[:6]
+    folder = tmp_path / "images"
+    folder.mkdir()
+    for image in images:
+        (folder / image.name).symlink_to(image)
+    report = evaluate(folder, DATASET / "labels", ColorDetector(scale=1.0))
+    assert report.images == 6 and report.labelled_fruit > 0
+    assert 0.0 < report.recall <= 1.0 and 0.0 < report.precision <= 1.0 and 0.0 <= report.map50 <= 1.0
+    assert report.fitted > 0 and report.centre_error_median_px < 10.0
