@@ -117,3 +117,16 @@ def test_a_seeded_run_is_repeatable(jaka):
     a = run_sim(jaka, cfg, "disturbed", seed=4).record
     b = run_sim(jaka, cfg, "disturbed", seed=4).record
     assert [dataclasses.astuple(t) for t in a.telemetry] == [dataclasses.astuple(t) for t in b.telemetry]
+
+
+def test_the_singular_path_engages_the_damping_and_still_picks(jaka):
+    run = run_sim(jaka, from_dict({}), "paper-singular", seed=0)
+    tel = run.record.telemetry
+    sigma = np.array([t.sigma_min for t in tel])
+    t = np.array([x.t_s for x in tel])
+    inside = t[sigma < 0.30]
+    assert inside.size and 0.2 * t[-1] < np.mean(inside) < 0.8 * t[-1]  # the dip lies inside the run
+    assert max(x.lam for x in tel if np.isfinite(x.lam)) > 0.2
+    qd = np.array([x.qd_rad_s for x in tel])
+    assert np.all(np.abs(qd) <= jaka.limits.qd_max_rad_s)
+    assert run.summary.success and run.summary.error_mm <= 3.0

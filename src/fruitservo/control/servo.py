@@ -121,6 +121,7 @@ class Servo:
         self._qd = np.zeros(self.arm.n_joints)
         self._t_prev_s = NAN
         self._T_base_cam_prev: Array | None = None
+        self._fruit_xy_cam_m: Array | None = None  # fruit centre's lateral place, dead-reckoned between sightings
 
     @property
     def status(self) -> Status:
@@ -149,9 +150,11 @@ class Servo:
         T_base_ee, J = self.arm.kinematics(q, self.T_ee_cam[:3, 3])
         T_base_cam = T_base_ee @ self.T_ee_cam
         prev = self._T_base_cam_prev
-        advance = 0.0 if prev is None else float(prev[:3, 2] @ (T_base_cam[:3, 3] - prev[:3, 3]))
+        motion_cam = np.zeros(3) if prev is None else prev[:3, :3].T @ (T_base_cam[:3, 3] - prev[:3, 3])
         self._T_base_cam_prev = T_base_cam
-        self._laser.predict(advance, dt)
+        self._laser.predict(float(motion_cam[2]), dt)
+        if self._fruit_xy_cam_m is not None:  # a static fruit moves the other way in the camera frame
+            self._fruit_xy_cam_m = self._fruit_xy_cam_m - motion_cam[:2]
 
         if self._sup.status is not Status.RUNNING:
             return self._brake(t_s, Status.RUNNING, "")
@@ -175,17 +178,19 @@ class Servo:
         depth) that the fruit overfills the image (SPEC section 10)."""
         z = self._laser.depth_m(t_s, self.cfg.depth.laser_timeout_s)
         cam = self.cfg.camera
-        return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None
+        return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None and self._fruit_xy_cam_m is not None
                 and cam.f_px * self.cfg.depth.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
     def _servo(
         self, obs: FruitObservation | None, laser_range_m: float | None, t_s: float, T_base_cam: Array, J: Array
     ) -> tuple[Array, Telemetry]:
-        """The law of one cycle. Without an observation (the fruit fills the image) it holds x, y and
-        finishes on the laser alone, as the paper's laser carries the last stretch."""
+        """The law of one cycle. Without an observation (the fruit fills the image) the laser carries
+        the last stretch, as in the paper, and the fruit's lateral place is dead-reckoned from the
+        camera's own motion since it was last seen."""
         cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
         if obs is None:
-            du = dv = 0.0
+            z_now = self._laser.depth_m(t_s, dep.laser_timeout_s)
+            du, dv = cam.f_px * self._fruit_xy_cam_m / z_now
             r_px = z_radius = NAN
         else:
             du, dv, r_px = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px, obs.r_px
@@ -199,11 +204,13 @@ class Servo:
         lead = ctl.actuation_delay_cycles * ctl.period_s * float((R_base_cam.T @ (J[:3] @ self._qd))[2])
         z_filtered = self._laser.depth_m(t_s, dep.laser_timeout_s)
         z_laser = None if z_filtered is None else z_filtered - lead
+        stage_e = e if obs is not None else 0.0  # without an image only the laser depth exists: approach stage
         plan = plan_depth_and_speed(
-            self.method, e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
+            self.method, stage_e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
         )
         if obs is not None:
             self._sup.last_e_px = e
+            self._fruit_xy_cam_m = np.array([du, dv]) * (plan.z_m + lead) / cam.f_px
         record = dict(
             stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=r_px, z_radius_m=z_radius,
             z_laser_raw_m=z_laser_raw, z_laser_m=NAN if z_filtered is None else z_filtered,
@@ -225,7 +232,7 @@ class Servo:
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         v_cam = pd_camera_velocity(error, rate, plan.z_m, plan.v_z_m_s, cam.f_px, ctl.kp, ctl.kd, du, dv)
-        detail = "" if obs is not None else "fruit fills the image: laser-only approach"
+        detail = "" if obs is not None else "fruit fills the image: laser depth, dead-reckoned lateral place"
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
         qd = limit_joint_velocity(sol.qd_rad_s, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)

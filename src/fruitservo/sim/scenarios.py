@@ -31,7 +31,7 @@ PAPER_START_Q_DEG = (0.0, 163.8, 56.2, -28.0, 106.5, 0.0)
 PAPER_FRUIT_IN_CAM_M = (0.050, -0.037, 0.340)
 # A start whose servo path crosses the wrist singularity (q5 passes 0) on the way to the fruit.
 SINGULAR_START_Q_DEG = (-8.21, 78.16, -113.88, 35.71, 39.48, 29.87)
-SINGULAR_FRUIT_IN_CAM_M = (0.0561, 0.0003, 0.340)
+SINGULAR_FRUIT_IN_CAM_M = (0.050, 0.0003, 0.360)
 
 SIM_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard")
 POINT_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed")  # orchard needs images
