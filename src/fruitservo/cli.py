@@ -168,6 +168,17 @@ def cmd_eval_perception(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ros2(args: argparse.Namespace) -> int:
+    """The ROS 2 node (needs rclpy: see docs/ros2.md)."""
+    try:
+        from fruitservo.backends.ros2 import main as ros_main
+    except ImportError as exc:
+        print(f"fruitservo: the ROS 2 node needs rclpy and the message packages ({exc}); see docs/ros2.md",
+              file=sys.stderr)
+        return 2
+    return ros_main(["fruitservo", *args.ros_args])
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Print the speed figures."""
     from fruitservo.bench import main as bench_main
@@ -266,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     evalp.add_argument("--json", action="store_true")
     evalp.set_defaults(func=cmd_eval_perception)
 
+    ros2 = sub.add_parser("ros2", help="run the servo as a ROS 2 node (parameters via --ros-args -p NAME:=VALUE)")
+    ros2.set_defaults(func=cmd_ros2)  # everything after "ros2" goes to rclpy
+
     bench = sub.add_parser("bench", help="print speed figures")
     bench.add_argument("--repeats", type=int, default=20, help="closed-loop runs per figure")
     bench.add_argument("--no-campaign", action="store_true", help="skip the campaign throughput figures")
@@ -284,7 +298,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fruitservo`` command."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command != "ros2":
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    args.ros_args = extra
     try:
         return int(args.func(args))
     except (ConfigError, FileNotFoundError, ValueError) as exc:
