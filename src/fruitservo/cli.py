@@ -8,6 +8,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from fruitservo.config import METHODS, ConfigError, FruitservoConfig, describe, from_dict, load_config, to_dict
 
 
@@ -179,6 +181,71 @@ def cmd_ros2(args: argparse.Namespace) -> int:
     return ros_main(["fruitservo", *args.ros_args])
 
 
+def _board(text: str) -> tuple[int, int]:
+    try:
+        cols, rows = (int(x) for x in text.lower().split("x"))
+    except ValueError as exc:
+        raise ConfigError("--board", text, "inner corners as COLSxROWS, e.g. 9x6") from exc
+    return cols, rows
+
+
+def _images(folder: str) -> tuple[list[Path], list]:
+    import cv2
+
+    paths = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp"))
+    if not paths:
+        raise FileNotFoundError(f"no images in {folder}")
+    return paths, [cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB) for p in paths]
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Camera intrinsics or the hand-eye transform from chessboard images."""
+    from fruitservo.backends.camera import load_intrinsics, save_intrinsics
+    from fruitservo.calibration import calibrate_camera, calibrate_hand_eye
+    from fruitservo.geometry import matrix_to_rpy
+
+    cols, rows = _board(args.board)
+    if args.what == "hand-eye" and not (args.intrinsics and args.poses):
+        raise ConfigError("calibrate hand-eye", None, "--intrinsics FILE and --poses FILE.json")
+    paths, images = _images(args.images)
+    if args.what == "camera":
+        args.out = args.out or "camera.yaml"
+        result = calibrate_camera(images, cols, rows, args.square)
+        K = result.intrinsics.K
+        save_intrinsics(args.out, result.intrinsics, result.rms_px)
+        print(f"{result.views} of {len(images)} views used ({result.rejected} rejected for a misdetected corner); "
+              f"RMS reprojection error {result.rms_px:.3f} px")
+        print(f"fx {K[0, 0]:.3f} px, fy {K[1, 1]:.3f} px, principal point ({K[0, 2]:.2f}, {K[1, 2]:.2f}) px; "
+              f"distortion {np.round(result.intrinsics.dist, 5).tolist()}")
+        print(f"written to {args.out}")
+        return 0
+    from fruitservo.robot.arm import load_arm
+
+    poses = json.loads(Path(args.poses).read_text())
+    arm = load_arm(args.arm)
+    by_name = {Path(entry["image"]).name: entry for entry in poses}
+    T_base_ee, used = [], []
+    for path, image in zip(paths, images):
+        entry = by_name.get(path.name)
+        if entry is None:
+            continue
+        T = np.array(entry["T_base_ee"]) if "T_base_ee" in entry else arm.T_base_ee(np.array(entry["q_rad"]))
+        T_base_ee.append(T)
+        used.append(image)
+    result = calibrate_hand_eye(T_base_ee, used, load_intrinsics(args.intrinsics), cols, rows, args.square)
+    xyz, rpy = result.T_ee_cam[:3, 3], matrix_to_rpy(result.T_ee_cam[:3, :3])
+    print(f"{result.views} views; board pose spread in the base frame: {result.translation_residual_mm:.2f} mm RMS, "
+          f"{result.rotation_residual_deg:.3f} deg RMS")
+    print(f"T_ee_cam: xyz {np.round(xyz, 5).tolist()} m, rpy {np.round(rpy, 5).tolist()} rad")
+    if args.out:
+        import tomli_w
+
+        Path(args.out).write_text(tomli_w.dumps({"hand_eye": {"xyz_m": [float(x) for x in xyz],
+                                                              "rpy_rad": [float(x) for x in rpy]}}))
+        print(f"written to {args.out} (a [hand_eye] table for --config)")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Print the speed figures."""
     from fruitservo.bench import main as bench_main
@@ -279,6 +346,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     ros2 = sub.add_parser("ros2", help="run the servo as a ROS 2 node (parameters via --ros-args -p NAME:=VALUE)")
     ros2.set_defaults(func=cmd_ros2)  # everything after "ros2" goes to rclpy
+
+    calib = sub.add_parser("calibrate", help="camera intrinsics or hand-eye transform from chessboard images")
+    calib.add_argument("what", choices=("camera", "hand-eye"))
+    calib.add_argument("images", help="folder of chessboard images")
+    calib.add_argument("--board", default="9x6", help="inner corners, COLSxROWS")
+    calib.add_argument("--square", type=float, default=0.025, help="square size, m")
+    calib.add_argument("--intrinsics", help="hand-eye: the camera's calibration file")
+    calib.add_argument("--poses", help="hand-eye: JSON list of {image, q_rad | T_base_ee}")
+    calib.add_argument("--arm", default="jaka_zu3")
+    calib.add_argument("--out", help="camera: intrinsics file (.yaml); hand-eye: a TOML with [hand_eye]")
+    calib.set_defaults(func=cmd_calibrate)
 
     bench = sub.add_parser("bench", help="print speed figures")
     bench.add_argument("--repeats", type=int, default=20, help="closed-loop runs per figure")
