@@ -71,8 +71,13 @@ def _figure(record: TrialRecord, panels: list[Panel], path: str | Path, title: s
     axes[-1, 0].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 90) -> Path:
+    """Lay out, write and close a figure."""
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return Path(path)
 
@@ -96,10 +101,7 @@ def plot_path(record: TrialRecord, path: str | Path, title: str = "") -> Path:
     ax.legend(fontsize=7)
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def write_figures(record: TrialRecord, out_dir: Path, title: str) -> list[Path]:

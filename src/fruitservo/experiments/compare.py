@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fruitservo.experiments.campaign import CampaignSpec, run_campaign  # noqa: E402
+from fruitservo.plots import save_figure  # noqa: E402
 
 
 def method_row(method: str, rows: list[dict]) -> dict:
@@ -45,10 +46,7 @@ def box_plots(rows_by_method: dict[str, list[dict]], path: Path, title: str) -> 
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def compare_methods(

@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 
 from fruitservo.config import from_dict  # noqa: E402
 from fruitservo.experiments.campaign import CampaignSpec, run_campaign  # noqa: E402
+from fruitservo.plots import save_figure  # noqa: E402
 from fruitservo.robot.arm import load_arm  # noqa: E402
 from fruitservo.runs import SimRun, run_sim  # noqa: E402
 
@@ -46,10 +47,7 @@ def _variants_figure(runs: dict[str, SimRun], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("paper-nonsingular: approach speed of the three variants (cf. paper Fig. 10)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=80)
 
 
 def _stats(rows: list[dict]) -> dict:
