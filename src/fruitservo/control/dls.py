@@ -37,14 +37,15 @@ def dls_joint_velocity(J_base: Array, twist_base: Array, lambda0: float, w0: flo
     Computed through the SVD, qdot = V diag(s / (s^2 + lambda^2)) U^T x, which is the plain
     inverse (eq. 6) when lambda = 0 and stays bounded at an exact singularity.
     """
-    scale = np.array([length_scale] * 3 + [1.0] * 3)
-    J = J_base * scale[:, None]
-    x = np.asarray(twist_base, dtype=float) * scale
+    J = np.array(J_base, dtype=float)
+    J[:3] *= length_scale
+    x = np.array(twist_base, dtype=float)
+    x[:3] *= length_scale
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     sigma_min = float(s[-1])
     lam = damping(sigma_min, lambda0, w0)
-    denominator = s**2 + lam**2
-    gains = np.divide(s, denominator, out=np.zeros_like(s), where=denominator > 0.0)
+    denominator = s * s + lam * lam
+    gains = s / np.where(denominator > 0.0, denominator, 1.0)  # a zero singular value gets gain 0
     qd = Vt.T @ (gains * (U.T @ x))
     return DlsSolution(qd, sigma_min, lam)
 
@@ -58,25 +59,28 @@ def limit_joint_velocity(qd_wanted: Array, qd_previous: Array, qd_max: Array, ac
     allowed) the command moves from ``qd_previous`` towards the wanted one by the largest fraction
     of the change that the acceleration limit allows (the direction of the change is kept).
     """
-    qd = np.asarray(qd_wanted, dtype=float)
-    speed_ratio = np.max(np.abs(qd) / qd_max)
+    qd = [float(v) for v in qd_wanted]  # six joints: plain floats beat numpy's per-call overhead here
+    prev = [float(v) for v in qd_previous]
+    speed_ratio = max(abs(v) / m for v, m in zip(qd, qd_max))
     if speed_ratio > 1.0:
-        qd = qd / speed_ratio
+        qd = [v / speed_ratio for v in qd]
     step = accel_max * dt_s
-    moving = np.abs(qd) > 1e-12  # joints that barely move impose only |previous| <= step
-    if np.all(np.abs(qd_previous[~moving]) <= step):
-        # Per joint, k qd stays within step of qd_previous for k between these two bounds.
-        a = (qd_previous[moving] - step) / qd[moving]
-        b = (qd_previous[moving] + step) / qd[moving]
-        lo = max(0.0, float(np.max(np.minimum(a, b), initial=0.0)))
-        hi = min(1.0, float(np.min(np.maximum(a, b), initial=1.0)))
-        if lo <= hi:
-            return hi * qd
-    change = qd - qd_previous
-    largest = float(np.max(np.abs(change)))
+    lo, hi = 0.0, 1.0
+    for v, p in zip(qd, prev):
+        if abs(v) <= 1e-12:  # a joint that barely moves only needs to be slow already
+            if abs(p) > step:
+                lo, hi = 1.0, 0.0
+            continue
+        # k v stays within step of p for k between these two bounds
+        a, b = (p - step) / v, (p + step) / v
+        lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+    if lo <= hi:
+        return np.array(qd) * hi
+    change = [v - p for v, p in zip(qd, prev)]
+    largest = max(abs(c) for c in change)
     if largest <= step * (1.0 + 1e-9):  # within rounding of the limit: arrive exactly
-        return qd
-    return qd_previous + (step / largest) * change
+        return np.array(qd)
+    return np.array(prev) + (step / largest) * np.array(change)
 
 
 def decelerate(qd_previous: Array, accel_max: float, dt_s: float) -> Array:
