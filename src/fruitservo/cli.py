@@ -147,6 +147,29 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_rendered(detector: object, as_json: bool) -> int:
+    """The fit on rendered views with known truth: unoccluded by depth, leaf-hidden, border-cut."""
+    import dataclasses
+
+    from fruitservo.config import CameraParams
+    from fruitservo.sim.views import rendered_evaluation
+
+    results = rendered_evaluation(CameraParams(), detector)
+    if as_json:
+        print(json.dumps([None if r is None else dataclasses.asdict(r) for r in results], indent=1))
+        return 0
+    print(f"{'case':<12} {'z (mm)':>7} {'views':>5} {'centre err median (px)':>23} {'radius err median (%)':>22}")
+    groups: dict[tuple[str, float], list] = {}
+    for r in results:
+        if r is not None:
+            groups.setdefault((r.case, r.z_m), []).append(r)
+    for (case, z), rows in groups.items():
+        print(f"{case:<12} {z * 1000:7.0f} {len(rows):5d} {np.median([r.centre_px for r in rows]):23.2f} "
+              f"{np.median([r.radius_rel for r in rows]) * 100:22.2f}")
+    print(f"{sum(r is None for r in results)} of {len(results)} views had no fit")
+    return 0
+
+
 def cmd_eval_perception(args: argparse.Namespace) -> int:
     """Detection precision, recall, mAP@0.5 and the fit against the boxes on a YOLO-format folder."""
     from fruitservo.config import PerceptionParams
@@ -155,6 +178,10 @@ def cmd_eval_perception(args: argparse.Namespace) -> int:
 
     params = PerceptionParams(detector=args.detector, model=args.model or "builtin",
                               score_threshold=args.score_threshold, class_id=args.class_id)
+    if args.rendered:
+        return _eval_rendered(make_detector(params), args.json)
+    if not (args.images and args.labels):
+        raise ConfigError("eval-perception", None, "IMAGES_DIR LABELS_DIR, or --rendered")
     report = evaluate(Path(args.images), Path(args.labels), make_detector(params))
     if args.json:
         print(json.dumps(report.as_dict(), indent=2))
@@ -335,8 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.set_defaults(func=cmd_experiment)
 
     evalp = sub.add_parser("eval-perception", help="detection and fit figures on a YOLO-format labelled folder")
-    evalp.add_argument("images")
-    evalp.add_argument("labels")
+    evalp.add_argument("images", nargs="?")
+    evalp.add_argument("labels", nargs="?")
+    evalp.add_argument("--rendered", action="store_true", help="rendered views with known truth instead of a folder")
     evalp.add_argument("--detector", choices=("yolo", "color"), default="yolo")
     evalp.add_argument("--model", help="YOLO ONNX file (default: the shipped apple model)")
     evalp.add_argument("--score-threshold", type=float, default=0.25)

@@ -12,51 +12,29 @@ from fruitservo.perception.detect import ColorDetector
 from fruitservo.perception.evaluate import evaluate
 from fruitservo.perception.segment import CircleFit, PinholeIntrinsics, segment_and_fit
 from fruitservo.perception.track import FruitLock, LockParams, LockState
-from fruitservo.sim.views import render_view, view_truth
+from fruitservo.sim.views import render_view, rendered_evaluation
 
 CAM = CameraParams()
 INTRINSICS = PinholeIntrinsics(CAM.f_px, CAM.u0_px, CAM.v0_px)
 R = 0.047
 
 
-def fit_errors(c_cam, rng, leaf=False):
-    image = render_view(np.array(c_cam), R, CAM, rng, leaf_third=leaf)
-    truth = view_truth(np.array(c_cam), R, CAM)
-    fits = [f for f in (segment_and_fit(image, b, camera=INTRINSICS) for b in ColorDetector().detect(image)) if f]
-    assert fits, f"no fit for a fruit at {c_cam}"
-    fit = min(fits, key=lambda f: math.hypot(f.u_px - truth.u_px, f.v_px - truth.v_px))
-    return math.hypot(fit.u_px - truth.u_px, fit.v_px - truth.v_px), abs(fit.r_px - truth.r_px) / truth.r_px
+@pytest.fixture(scope="module")
+def rendered():
+    return rendered_evaluation(CAM, ColorDetector(), seed=1)
 
 
-def test_unoccluded_fruit_from_90_to_600_mm():
-    rng = np.random.default_rng(1)
-    centre, radius = [], []
-    for z in (0.09, 0.12, 0.2, 0.3, 0.45, 0.6):
-        r_px = CAM.f_px * R / z
-        room = max(0.0, 230.0 - r_px) * z / CAM.f_px  # stay inside the image
-        for _ in range(3):
-            e_c, e_r = fit_errors([rng.uniform(-room, room), rng.uniform(-room, room), z], rng)
-            centre.append(e_c)
-            radius.append(e_r)
-    assert np.median(centre) <= 1.0 and np.median(radius) <= 0.03
-    assert max(centre) <= 1.5 and max(radius) <= 0.04
+def test_unoccluded_fruit_from_90_to_600_mm(rendered):
+    plain = [e for e in rendered if e is not None and e.case == "unoccluded"]
+    assert len(plain) == 18, "every unoccluded view is fitted"
+    assert np.median([e.centre_px for e in plain]) <= 1.0 and np.median([e.radius_rel for e in plain]) <= 0.03
+    assert max(e.centre_px for e in plain) <= 1.5 and max(e.radius_rel for e in plain) <= 0.04
 
 
-@pytest.mark.parametrize("z", [0.15, 0.3, 0.5])
-def test_a_third_hidden_by_a_leaf(z):
-    e_c, e_r = fit_errors([0.01 * z / 0.3, -0.01 * z / 0.3, z], np.random.default_rng(2), leaf=True)
-    assert e_c <= 3.0 and e_r <= 0.05
-
-
-@pytest.mark.parametrize(("z", "edge"), [(0.15, "right"), (0.3, "left"), (0.3, "bottom")])
-def test_a_third_cut_by_the_image_border(z, edge):
-    r_px = CAM.f_px * R / z
-    # a third of the diameter (2 r / 3) beyond the edge: the centre sits r / 3 inside it
-    u = {"right": CAM.width_px - r_px / 3, "left": r_px / 3}.get(edge, CAM.u0_px)
-    v = CAM.height_px - r_px / 3 if edge == "bottom" else CAM.v0_px
-    c = [(u - CAM.u0_px) * z / CAM.f_px, (v - CAM.v0_px) * z / CAM.f_px, z]
-    e_c, e_r = fit_errors(c, np.random.default_rng(3))
-    assert e_c <= 3.0 and e_r <= 0.05
+def test_a_third_hidden_by_a_leaf_or_cut_by_the_border(rendered):
+    hidden = rendered[18:]
+    assert len(hidden) == 7 and all(e is not None for e in hidden)
+    assert all(e.centre_px <= 3.0 and e.radius_rel <= 0.05 for e in hidden)
 
 
 def test_the_fit_refuses_a_fruit_that_fills_the_image():

@@ -68,3 +68,57 @@ def render_view(
     with mujoco.Renderer(model, cam.height_px, cam.width_px) as renderer:
         renderer.update_scene(data, camera="cam")
         return renderer.render().copy()
+
+
+@dataclass(frozen=True, slots=True)
+class ViewError:
+    """One rendered view's fit against the truth: centre error (px) and relative radius error."""
+
+    case: str
+    z_m: float
+    centre_px: float
+    radius_rel: float
+
+
+def fit_error(c_cam_m: Array, radius_m: float, cam: CameraParams, detector: object, rng: np.random.Generator,
+              case: str = "unoccluded") -> ViewError | None:
+    """Render a view of ``case`` (unoccluded or leaf), run detector, segmentation and sphere fit,
+    and compare the fit nearest the truth with it; ``None`` when nothing was fitted."""
+    from fruitservo.perception.segment import PinholeIntrinsics, segment_and_fit
+
+    image = render_view(np.asarray(c_cam_m), radius_m, cam, rng, leaf_third=case == "leaf")
+    truth = view_truth(np.asarray(c_cam_m), radius_m, cam)
+    intrinsics = PinholeIntrinsics(cam.f_px, cam.u0_px, cam.v0_px)
+    fits = [f for f in (segment_and_fit(image, b, camera=intrinsics) for b in detector.detect(image)) if f is not None]
+    if not fits:
+        return None
+    fit = min(fits, key=lambda f: math.hypot(f.u_px - truth.u_px, f.v_px - truth.v_px))
+    return ViewError(case, float(c_cam_m[2]), math.hypot(fit.u_px - truth.u_px, fit.v_px - truth.v_px),
+                     abs(fit.r_px - truth.r_px) / truth.r_px)
+
+
+def border_place(z_m: float, radius_m: float, cam: CameraParams, edge: str) -> Array:
+    """A fruit place at depth ``z_m`` with a third of its diameter beyond the image ``edge``."""
+    r_px = cam.f_px * radius_m / z_m
+    u = {"right": cam.width_px - r_px / 3, "left": r_px / 3}.get(edge, cam.u0_px)
+    v = cam.height_px - r_px / 3 if edge == "bottom" else cam.v0_px
+    return np.array([(u - cam.u0_px) * z_m / cam.f_px, (v - cam.v0_px) * z_m / cam.f_px, z_m])
+
+
+def rendered_evaluation(cam: CameraParams, detector: object, seed: int = 0, per_depth: int = 3) -> list[ViewError | None]:
+    """Unoccluded fruit from 90 to 600 mm at random places inside the image, a third hidden by a
+    leaf, and a third cut by each border."""
+    rng = np.random.default_rng(seed)
+    radius = 0.047
+    results = []
+    for z in (0.09, 0.12, 0.2, 0.3, 0.45, 0.6):
+        room = max(0.0, 230.0 - cam.f_px * radius / z) * z / cam.f_px
+        for _ in range(per_depth):
+            results.append(fit_error(np.array([rng.uniform(-room, room), rng.uniform(-room, room), z]), radius, cam,
+                                     detector, rng))
+    for z in (0.15, 0.3, 0.5):
+        results.append(fit_error(np.array([0.01 * z / 0.3, -0.01 * z / 0.3, z]), radius, cam, detector, rng, "leaf"))
+    for z, edge in ((0.15, "right"), (0.3, "left"), (0.3, "bottom"), (0.5, "right")):
+        error = fit_error(border_place(z, radius, cam, edge), radius, cam, detector, rng)
+        results.append(None if error is None else ViewError(f"border {edge}", error.z_m, error.centre_px, error.radius_rel))
+    return results
