@@ -84,7 +84,7 @@ class VideoWriter:
             cv2.rectangle(img, (int(b.x0), int(b.y0)), (int(b.x1), int(b.y1)), (0, 255, 0), 1)
         fit = self.perception.last_fit
         if fit is not None:
-            cv2.circle(img, (int(round(fit.u_px)), int(round(fit.v_px))), int(round(fit.r_px)), (0, 255, 255), 2)
+            cv2.circle(img, (int(round(fit.u_px)), int(round(fit.v_px))), int(round(fit.edge_r_px)), (0, 255, 255), 2)
             cv2.circle(img, (int(round(fit.u_px)), int(round(fit.v_px))), 3, (0, 255, 255), -1)
         cv2.drawMarker(img, (w // 2, h // 2), (255, 255, 255), cv2.MARKER_CROSS, 20, 1)
         text = f"t={telemetry.t_s:.2f}s {telemetry.stage or '-'} e={telemetry.e_px:.1f}px z={telemetry.z_m * 1000:.0f}mm {telemetry.status}"

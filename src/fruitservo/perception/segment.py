@@ -38,12 +38,14 @@ class FitParams:
 
 @dataclass(frozen=True, slots=True)
 class CircleFit:
-    """Fitted fruit circle: centre (u, v) and radius r in px; quality in [0, 1]."""
+    """Fitted fruit: centre (u, v) and radius r in px (the one eq. 7 needs), quality in [0, 1], and
+    ``edge_r_px``, the radius of its outline as drawn on the image (larger than r up close)."""
 
     u_px: float
     v_px: float
     r_px: float
     quality: float
+    edge_r_px: float = float("nan")
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,7 +69,7 @@ def _circle_residuals(theta: Array, points: Array, _: PinholeIntrinsics | None) 
     with np.errstate(invalid="ignore"):
         r = np.sqrt(theta[:, 2] + u * u + v * v)
     d = np.hypot(points[None, :, 0] - u[:, None], points[None, :, 1] - v[:, None])
-    return np.abs(d - r[:, None]), np.column_stack([u, v, r])
+    return np.abs(d - r[:, None]), np.column_stack([u, v, r, r])
 
 
 def _rays(points: Array, cam: PinholeIntrinsics) -> Array:
@@ -92,7 +94,7 @@ def _cone_residuals(theta: Array, points: Array, cam: PinholeIntrinsics | None) 
         u = cam.f_px * c[:, 0] / c[:, 2] + cam.u0_px
         v = cam.f_px * c[:, 1] / c[:, 2] + cam.v0_px
         r = np.where(c[:, 2] > 0, cam.f_px * np.sin(alpha) / c[:, 2], np.nan)
-    return cam.f_px * np.abs(angle - alpha[:, None]), np.column_stack([u, v, r])
+    return cam.f_px * np.abs(angle - alpha[:, None]), np.column_stack([u, v, r, cam.f_px * np.tan(alpha)])
 
 
 def robust_circle(points: Array, params: FitParams, camera: PinholeIntrinsics | None = None) -> CircleFit | None:
@@ -130,7 +132,7 @@ def robust_circle(points: Array, params: FitParams, camera: PinholeIntrinsics | 
         inliers = dist_r[0] <= params.inlier_px + 0.01 * circle[0, 2]
         if inliers.sum() < params.min_points:
             return None
-    u, v, r = (float(x) for x in circle[0])
+    u, v, r, edge = (float(x) for x in circle[0])
     kept = points[inliers]
     angles = np.sort(np.arctan2(kept[:, 1] - v, kept[:, 0] - u))
     gaps = np.diff(np.concatenate([angles, angles[:1] + 2.0 * np.pi]))
@@ -138,7 +140,7 @@ def robust_circle(points: Array, params: FitParams, camera: PinholeIntrinsics | 
     if arc < params.min_arc_rad:
         return None
     quality = (len(kept) / n) * min(1.0, arc / (2.0 * np.pi))
-    return CircleFit(u, v, r, float(quality))
+    return CircleFit(u, v, r, float(quality), edge)
 
 
 def fruit_edge_points(mask: Array, offset: tuple[int, int], image_shape: tuple[int, int], params: FitParams) -> Array:
