@@ -286,7 +286,12 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
     from fruitservo.perception.train import TrainSettings, train_detector
 
     settings = TrainSettings(imgsz=args.imgsz, epochs=args.epochs, time_h=args.time_h, device=args.device)
-    onnx = train_detector(Path(args.dataset), Path(args.out), settings)
+    if args.export_only:
+        from fruitservo.perception.train import export_detector
+
+        onnx = export_detector(Path(args.out), settings)
+    else:
+        onnx = train_detector(Path(args.dataset), Path(args.out), settings)
     print(f"model written to {onnx}")
     return 0
 
@@ -398,6 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--epochs", type=int, default=300)
     train.add_argument("--time-h", type=float, default=None, help="wall-time budget in hours")
     train.add_argument("--device", default="cpu")
+    train.add_argument("--export-only", action="store_true", help="validate and export the best checkpoint in --out")
     train.set_defaults(func=cmd_train_detector)
     return parser
 

@@ -81,21 +81,31 @@ def train_detector(dataset_dir: Path, out_dir: Path, settings: TrainSettings) ->
     from ultralytics import YOLO  # optional extra: imported only here
 
     data_yaml = prepare_dataset(dataset_dir, out_dir / "data", settings)
-    model = YOLO(settings.model)
-    model.train(
+    YOLO(settings.model).train(
         data=str(data_yaml), imgsz=settings.imgsz, epochs=settings.epochs, time=settings.time_h,
         batch=settings.batch, workers=settings.workers, device=settings.device, project=str(out_dir),
         name="run", exist_ok=True, plots=False, seed=settings.split_seed, deterministic=True, verbose=False,
     )
+    return export_detector(out_dir, settings)
+
+
+def export_detector(out_dir: Path, settings: TrainSettings) -> Path:
+    """Validate the best checkpoint of a run in ``out_dir`` on the held-out photos, export it to ONNX
+    and write its card (settings, epochs, metrics, validation photos, attribution)."""
+    from ultralytics import YOLO
+
+    data_yaml = out_dir / "data" / "data.yaml"
     best = YOLO(str(out_dir / "run" / "weights" / "best.pt"))
     metrics = best.val(data=str(data_yaml), imgsz=settings.imgsz, device=settings.device, plots=False, verbose=False)
     onnx_path = Path(best.export(format="onnx", imgsz=settings.imgsz, simplify=True, dynamic=False))
     shutil.copyfile(onnx_path, out_dir / "model.onnx")
     split = json.loads((out_dir / "data" / "split.json").read_text())
+    results = (out_dir / "run" / "results.csv").read_text().splitlines()
     card = {
         "settings": asdict(settings),
+        "epochs_trained": len(results) - 1,
         "validation_photos": split["val"],
-        "metrics": {
+        "metrics_on_validation_photos": {
             "precision": float(metrics.box.mp), "recall": float(metrics.box.mr),
             "map50": float(metrics.box.map50), "map50_95": float(metrics.box.map),
         },
