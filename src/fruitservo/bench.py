@@ -92,7 +92,7 @@ def bench_perception(repeats: int = 30) -> dict[str, dict[str, float]]:
     params, results = FitParams(), {}
     detectors = {"color": cfg.perception}
     if builtin_model_path().exists():
-        detectors["yolo"] = dataclasses.replace(cfg.perception, detector="yolo")
+        detectors["yolo"] = dataclasses.replace(cfg.perception, detector="yolo", color_fallback=False)
     for name, perception_params in detectors.items():
         detector = make_detector(perception_params)
         times = {"detector": [], "segmentation": [], "fit": []}

@@ -176,7 +176,7 @@ def cmd_eval_perception(args: argparse.Namespace) -> int:
     from fruitservo.perception.evaluate import evaluate
     from fruitservo.perception.factory import make_detector
 
-    params = PerceptionParams(detector=args.detector, model=args.model or "builtin",
+    params = PerceptionParams(detector=args.detector, model=args.model or "builtin", color_fallback=False,
                               score_threshold=args.score_threshold, class_id=args.class_id)
     if args.rendered:
         return _eval_rendered(make_detector(params), args.json)

@@ -77,3 +77,32 @@ class ColorDetector:
             score = float(min(1.0, fill / (np.pi / 4.0)) * min(1.0, area_full / (4.0 * self.min_area_px)))
             boxes.append(Box(x * k, y * k, (x + w) * k, (y + h) * k, score))
         return sorted(boxes, key=lambda b: -b.score)
+
+
+def box_iou(a: Box, b: Box) -> float:
+    """Intersection over union of two boxes."""
+    w = min(a.x1, b.x1) - max(a.x0, b.x0)
+    h = min(a.y1, b.y1) - max(a.y0, b.y0)
+    if w <= 0 or h <= 0:
+        return 0.0
+    inter = w * h
+    return inter / ((a.x1 - a.x0) * (a.y1 - a.y0) + (b.x1 - b.x0) * (b.y1 - b.y0) - inter)
+
+
+class CascadeDetector:
+    """A primary detector, completed by a fallback's boxes where the primary found nothing.
+
+    The shipped YOLO model learned apples 20-150 px across; the last stretch of an approach sees
+    one 200-400 px across, which the colour detector still finds. Boxes of the fallback that
+    overlap a primary box (IoU >= ``overlap``) are dropped, so a fruit is proposed once.
+    """
+
+    def __init__(self, primary: Detector, fallback: Detector, overlap: float = 0.3) -> None:
+        self.primary, self.fallback, self.overlap = primary, fallback, overlap
+
+    def detect(self, rgb: Array) -> list[Box]:
+        """The primary's boxes, then the fallback's new ones (scores halved: they rank after)."""
+        boxes = self.primary.detect(rgb)
+        extra = [Box(b.x0, b.y0, b.x1, b.y1, b.score * 0.5, b.class_id) for b in self.fallback.detect(rgb)
+                 if all(box_iou(b, p) < self.overlap for p in boxes)]
+        return boxes + extra

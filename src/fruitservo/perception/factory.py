@@ -6,7 +6,7 @@ from importlib import resources
 from pathlib import Path
 
 from fruitservo.config import CameraParams, PerceptionParams
-from fruitservo.perception.detect import ColorDetector, Detector, HsvThresholds
+from fruitservo.perception.detect import CascadeDetector, ColorDetector, Detector, HsvThresholds
 from fruitservo.perception.pipeline import FruitPerception
 from fruitservo.perception.segment import FitParams, PinholeIntrinsics
 from fruitservo.perception.track import FruitLock
@@ -31,8 +31,9 @@ def make_detector(params: PerceptionParams) -> Detector:
     from fruitservo.perception.yolo import YoloOnnxDetector
 
     model = builtin_model_path() if params.model == "builtin" else Path(params.model)
-    return YoloOnnxDetector(model, score_threshold=params.score_threshold, iou_threshold=params.iou_threshold,
+    yolo = YoloOnnxDetector(model, score_threshold=params.score_threshold, iou_threshold=params.iou_threshold,
                             class_id=None if params.class_id < 0 else params.class_id, device=params.device)
+    return CascadeDetector(yolo, ColorDetector(thresholds(params))) if params.color_fallback else yolo
 
 
 def make_perception(params: PerceptionParams, camera: CameraParams) -> FruitPerception:

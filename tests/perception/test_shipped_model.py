@@ -1,0 +1,54 @@
+"""The shipped apple detector: present with its card, finds the rendered apples, drives the pick."""
+
+import json
+
+import numpy as np
+
+import fruitservo.sim  # noqa: F401  (selects the offscreen GL backend before mujoco loads)
+from fruitservo.config import FruitservoConfig, from_dict
+from fruitservo.perception.detect import Box, CascadeDetector, ColorDetector, box_iou
+from fruitservo.perception.factory import builtin_model_path, make_detector
+from fruitservo.perception.yolo import Layout, YoloOnnxDetector
+from fruitservo.runs import run_sim
+from fruitservo.sim.scenarios import sim_scenario
+
+
+def test_the_model_ships_with_its_card():
+    model = builtin_model_path()
+    card = json.loads(model.with_name("apple_yolov8n.json").read_text())
+    assert "CC BY 4.0" in card["attribution"] and card["validation_photos"]
+    assert card["metrics_on_validation_photos"]["map50"] > 0.5
+    detector = YoloOnnxDetector(model)
+    assert detector.layout is Layout.YOLOV8 and detector.num_classes == 1
+
+
+def test_it_finds_the_target_apple_in_a_rendered_frame(jaka):
+    cfg = FruitservoConfig()
+    with sim_scenario("paper-nonsingular", jaka, cfg).make_sim(jaka, cfg) as sim:
+        frame = sim.render()
+        fruit = sim.fruit_world_m()
+        T = sim.T_world_cam()
+    c = np.linalg.solve(T[:3, :3], fruit - T[:3, 3])
+    u, v = cfg.camera.f_px * c[0] / c[2] + cfg.camera.u0_px, cfg.camera.f_px * c[1] / c[2] + cfg.camera.v0_px
+    boxes = YoloOnnxDetector(builtin_model_path()).detect(frame)
+    assert any(b.x0 < u < b.x1 and b.y0 < v < b.y1 and b.score > 0.5 for b in boxes)
+
+
+def test_the_cascade_adds_only_what_the_primary_missed():
+    class Fixed:
+        def __init__(self, boxes):
+            self.boxes = boxes
+
+        def detect(self, rgb):
+            return self.boxes
+
+    a, a_again, b = Box(0, 0, 10, 10, 0.9), Box(1, 1, 11, 11, 0.8), Box(50, 50, 80, 80, 0.7)
+    boxes = CascadeDetector(Fixed([a]), Fixed([a_again, b])).detect(None)
+    assert boxes[0] is a and len(boxes) == 2 and box_iou(boxes[1], b) == 1.0 and boxes[1].score == 0.35
+    assert isinstance(make_detector(from_dict({"perception": {"detector": "yolo"}}).perception), CascadeDetector)
+    assert isinstance(make_detector(FruitservoConfig().perception), ColorDetector)
+
+
+def test_the_pick_with_the_yolo_detector(jaka):
+    run = run_sim(jaka, from_dict({"perception": {"detector": "yolo"}}), "paper-nonsingular", seed=0)
+    assert run.summary.success and run.summary.error_mm <= 2.0
