@@ -177,7 +177,7 @@ def cmd_eval_perception(args: argparse.Namespace) -> int:
     from fruitservo.perception.factory import make_detector
 
     params = PerceptionParams(detector=args.detector, model=args.model or "builtin", color_fallback=False,
-                              score_threshold=args.score_threshold, class_id=args.class_id)
+                              score_threshold=args.score_threshold, class_id=args.class_id, yolo_input_px=args.input_size)
     if args.rendered:
         return _eval_rendered(make_detector(params), args.json)
     if not (args.images and args.labels):
@@ -374,6 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     evalp.add_argument("--model", help="YOLO ONNX file (default: the shipped apple model)")
     evalp.add_argument("--score-threshold", type=float, default=0.25)
     evalp.add_argument("--class-id", type=int, default=-1, help="YOLO class to keep (-1: any)")
+    evalp.add_argument("--input-size", type=int, default=0, help="YOLO input long side for dynamic models (0: as trained)")
     evalp.add_argument("--json", action="store_true")
     evalp.set_defaults(func=cmd_eval_perception)
 

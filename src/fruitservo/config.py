@@ -219,6 +219,7 @@ class PerceptionParams(_Validated):
     score_threshold: float = _p(0.25, Range(0.0, 1.0), "YOLO score threshold")
     iou_threshold: float = _p(0.45, Range(0.0, 1.0), "YOLO non-maximum suppression IoU threshold")
     device: str = _p("cpu", None, "cpu or cuda (falls back to cpu when ONNX Runtime has no CUDA)")
+    yolo_input_px: int = _p(320, Range(0, 4096), "long side of the input for dynamic-size YOLO exports, px (0: as trained)")
     color_fallback: bool = _p(True, None, "with yolo, also propose colour blobs the model missed (close-up fruit)")
     h_low_max: int = _p(12, Range(0, 179), "red hue: H <= this (OpenCV's 0-179 scale) ...")
     h_high_min: int = _p(165, Range(0, 179), "... or H >= this (red wraps around 0/180)")

@@ -19,7 +19,9 @@ def test_the_model_ships_with_its_card():
     assert "CC BY 4.0" in card["attribution"] and card["validation_photos"]
     assert card["metrics_on_validation_photos"]["map50"] > 0.5
     detector = YoloOnnxDetector(model)
-    assert detector.layout is Layout.YOLOV8 and detector.num_classes == 1
+    assert detector.layout is Layout.YOLOV8 and detector.num_classes == 1 and detector.dynamic
+    assert detector._size_for((640, 640)) == (416, 416) and detector._size_for((480, 640)) == (320, 416)  # as trained
+    assert YoloOnnxDetector(model, input_size=320)._size_for((480, 640)) == (256, 320)
 
 
 def test_it_finds_the_target_apple_in_a_rendered_frame(jaka):

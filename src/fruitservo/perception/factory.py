@@ -32,7 +32,8 @@ def make_detector(params: PerceptionParams) -> Detector:
 
     model = builtin_model_path() if params.model == "builtin" else Path(params.model)
     yolo = YoloOnnxDetector(model, score_threshold=params.score_threshold, iou_threshold=params.iou_threshold,
-                            class_id=None if params.class_id < 0 else params.class_id, device=params.device)
+                            class_id=None if params.class_id < 0 else params.class_id, device=params.device,
+                            input_size=params.yolo_input_px or None)
     return CascadeDetector(yolo, ColorDetector(thresholds(params))) if params.color_fallback else yolo
 
 

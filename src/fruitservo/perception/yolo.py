@@ -15,6 +15,7 @@ from __future__ import annotations
 import ast
 import enum
 import logging
+import math
 from pathlib import Path
 
 import cv2
@@ -72,6 +73,15 @@ def letterbox(rgb: Array, size_hw: tuple[int, int]) -> tuple[Array, float, tuple
     return padded, r, (float(left), float(top))
 
 
+def _trained_size(meta: dict[str, str]) -> int:
+    """The training image size ultralytics records in an export's metadata (416 if absent)."""
+    try:
+        size = ast.literal_eval(meta.get("imgsz", "416"))
+    except (ValueError, SyntaxError):
+        return 416
+    return int(max(size)) if isinstance(size, (list, tuple)) else int(size)
+
+
 def unletterbox(boxes: Array, scale: float, pad: tuple[float, float], image_hw: tuple[int, int]) -> Array:
     """Boxes (x1, y1, x2, y2) from letterboxed model-input pixels back to the camera image, clipped to it."""
     out = (np.asarray(boxes, dtype=float).reshape(-1, 4) - [pad[0], pad[1], pad[0], pad[1]]) / scale
@@ -86,6 +96,7 @@ class YoloOnnxDetector:
     def __init__(
         self, model_path: str | Path, *, score_threshold: float = 0.25, iou_threshold: float = 0.45,
         class_id: int | None = None, device: str = "cpu", threads: int = 0, max_detections: int = 100,
+        input_size: int | None = None,
     ) -> None:
         import onnxruntime as ort
 
@@ -105,21 +116,40 @@ class YoloOnnxDetector:
             self._session = ort.InferenceSession(str(path), sess_options=options, providers=providers)
         except Exception as exc:  # ONNX Runtime raises its own exception types for unreadable files
             raise ModelError(f"{path} is not a readable ONNX model: {exc}") from exc
-        inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
-        if len(inputs) != 1 or len(inputs[0].shape) != 4 or not all(isinstance(d, int) for d in inputs[0].shape[2:]):
-            raise ModelError(f"{path}: expected one fixed-size image input (1, 3, H, W), got {[i.shape for i in inputs]}")
+        inputs = self._session.get_inputs()
+        if len(inputs) != 1 or len(inputs[0].shape) != 4:
+            raise ModelError(f"{path}: expected one image input (1, 3, H, W), got {[i.shape for i in inputs]}")
         self._input_name = inputs[0].name
-        self.input_hw = (int(inputs[0].shape[2]), int(inputs[0].shape[3]))
         meta = self._session.get_modelmeta().custom_metadata_map
-        self.layout, self.num_classes = detect_layout(tuple(outputs[0].shape), self.input_hw, meta.get("end2end") == "True")
+        fixed = all(isinstance(d, int) for d in inputs[0].shape[2:])
+        # a fixed-size export runs at its size; a dynamic one at ``input_size`` on the long side (else its
+        # training size), the short side cut to what the image needs, as ultralytics' rectangular inference
+        self.dynamic = not fixed
+        self.input_size = input_size or _trained_size(meta)
+        self.input_hw = (int(inputs[0].shape[2]), int(inputs[0].shape[3])) if fixed else (self.input_size, self.input_size)
+        probe = np.zeros((1, 3, *self.input_hw), dtype=np.float32)
+        try:
+            output_shape = self._session.run(None, {self._input_name: probe})[0].shape
+        except Exception as exc:  # a graph that cannot run on an image of its own input size
+            raise ModelError(f"{path} does not run on a {self.input_hw} image: {exc}") from exc
+        self.layout, self.num_classes = detect_layout(tuple(int(d) for d in output_shape), self.input_hw,
+                                                      meta.get("end2end") == "True")
         if "names" in meta:  # ultralytics records the class names; the end-to-end layout needs them for a count
             self.num_classes = len(ast.literal_eval(meta["names"]))
         self.score_threshold, self.iou_threshold = score_threshold, iou_threshold
         self.class_id, self.max_detections = class_id, max_detections
         self.path = path
 
+    def _size_for(self, image_hw: tuple[int, int]) -> tuple[int, int]:
+        """Model input (H, W) for an image: the export's own, or the long side scaled to ``input_size``
+        and the short side rounded up to the network's stride (32)."""
+        if not self.dynamic:
+            return self.input_hw
+        r = self.input_size / max(image_hw)
+        return tuple(int(math.ceil(d * r / 32.0) * 32) for d in image_hw)  # type: ignore[return-value]
+
     def _preprocess(self, rgb: Array) -> tuple[Array, float, tuple[float, float]]:
-        padded, r, pad = letterbox(rgb, self.input_hw)
+        padded, r, pad = letterbox(rgb, self._size_for(rgb.shape[:2]))
         blob = np.ascontiguousarray(padded.transpose(2, 0, 1)[None], dtype=np.float32) / 255.0
         return blob, r, pad
 
