@@ -97,7 +97,7 @@ def export_detector(out_dir: Path, settings: TrainSettings) -> Path:
     data_yaml = out_dir / "data" / "data.yaml"
     best = YOLO(str(out_dir / "run" / "weights" / "best.pt"))
     metrics = best.val(data=str(data_yaml), imgsz=settings.imgsz, device=settings.device, plots=False, verbose=False)
-    onnx_path = Path(best.export(format="onnx", imgsz=settings.imgsz, simplify=True, dynamic=False))
+    onnx_path = Path(best.export(format="onnx", imgsz=settings.imgsz, simplify=True, dynamic=True))
     shutil.copyfile(onnx_path, out_dir / "model.onnx")
     split = json.loads((out_dir / "data" / "split.json").read_text())
     results = (out_dir / "run" / "results.csv").read_text().splitlines()
