@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fruitservo.config import FruitservoConfig, from_dict
+from fruitservo.config import from_dict
 from fruitservo.control.servo import Servo
 from fruitservo.loop import run_trial
 from fruitservo.robot.arm import load_arm
@@ -16,11 +16,6 @@ def jaka():
 @pytest.fixture(scope="session")
 def ur5e():
     return load_arm("ur5e")
-
-
-@pytest.fixture
-def cfg():
-    return FruitservoConfig()
 
 
 def run_paper(arm, method="continuous", overrides=None, **scenario_kwargs):

@@ -13,6 +13,10 @@ import numpy as np
 from fruitservo.config import METHODS, ConfigError, FruitservoConfig, describe, from_dict, load_config, to_dict
 
 
+# the names of sim.scenarios.SIM_SCENARIOS, kept here so that the CLI starts without Pinocchio
+SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard")
+
+
 def _config_with_method(path: str | None, method: str | None, detector: str | None = None) -> FruitservoConfig:
     cfg = load_config(path)
     if method:
@@ -318,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("sim", help="a simulated pick in MuJoCo on rendered camera images")
     sim.add_argument("--scenario", default="paper-nonsingular",
-                     choices=("paper-nonsingular", "paper-singular", "disturbed", "orchard"))
+                     choices=SCENARIOS)
     sim.add_argument("--method", choices=METHODS)
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--config", help="TOML file overriding the paper defaults")
@@ -331,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     campaign = sub.add_parser("campaign", help="many seeded trials, local processes or a Dask cluster")
     campaign.add_argument("--scenario", default="paper-nonsingular",
-                          choices=("paper-nonsingular", "paper-singular", "disturbed", "orchard"))
+                          choices=SCENARIOS)
     campaign.add_argument("--method", choices=METHODS, default="continuous")
     campaign.add_argument("--trials", type=int, default=100)
     campaign.add_argument("--seed", type=int, default=0)
@@ -346,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     compare = sub.add_parser("compare", help="compare methods on the same seeded trials")
     compare.add_argument("--scenario", default="paper-nonsingular",
-                         choices=("paper-nonsingular", "paper-singular", "disturbed", "orchard"))
+                         choices=SCENARIOS)
     compare.add_argument("--methods", default=",".join(METHODS))
     compare.add_argument("--trials", type=int, default=100)
     compare.add_argument("--seed", type=int, default=0)

@@ -23,3 +23,10 @@ def test_bench_prints_step_figures(capsys):
     assert main(["bench", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
     assert "Servo.step: median" in out and "trials/s" in out and "faster than real time" in out
+
+
+def test_cli_scenarios_are_the_simulators():
+    from fruitservo.cli import SCENARIOS
+    from fruitservo.sim.scenarios import SIM_SCENARIOS
+
+    assert SCENARIOS == SIM_SCENARIOS

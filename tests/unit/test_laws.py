@@ -66,8 +66,27 @@ def test_eq2_rows_match_finite_differences_of_the_projection():
         moved = point - h * v  # the camera moves by +h v, so the static point moves by -h v in its frame
         rate = np.array([F * moved[0] / moved[2] - du, F * moved[1] / moved[2] - dv]) / h
         assert rate == pytest.approx(L[:2, axis], rel=1e-5, abs=1e-3)
-    # third row: the approach rate equals v_z, while the depth itself falls (dz/dt = -v_z)
-    assert (point - h * np.array([0, 0, 1.0]))[2] < point[2]
+
+
+def test_a_camera_step_along_plus_z_reduces_the_fruit_depth(jaka):
+    """Through the whole chain: eq. 5 to the base frame, the joint solve, the arm moving one period."""
+    from fruitservo.config import FruitservoConfig
+    from fruitservo.control.dls import dls_joint_velocity
+    from fruitservo.sim.scenarios import paper_nonsingular
+
+    cfg = FruitservoConfig()
+    sim = paper_nonsingular(jaka, cfg).point_sim(jaka, cfg)
+    before = sim.sense().fruit_cam_m
+    R_base_cam = sim.T_world_cam()[:3, :3]
+    v_cam = np.array([0.0, 0.0, 0.1])  # +z_c: towards the fruit
+    J = jaka.jacobian_base(sim.q, np.array(cfg.hand_eye.xyz_m))
+    qd = dls_joint_velocity(J, np.r_[R_base_cam @ v_cam, 0, 0, 0], 0.25, 0.30, 1000.0).qd_rad_s
+    sim.apply(qd)
+    sim.apply(np.zeros(6))  # the command acts one period late
+    after = sim.sense().fruit_cam_m
+    # 4 mm closer; the joints move linearly over the period, so the path curves by some 0.05 mm
+    assert after[2] == pytest.approx(before[2] - 0.1 * cfg.control.period_s, abs=1e-4)
+    assert after[:2] == pytest.approx(before[:2], abs=1e-4)
 
 
 def test_eq4_solves_the_interaction_matrix():
