@@ -18,6 +18,7 @@ import numpy as np
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
 from fruitservo.control.ibvs import filtered_derivative, image_error, pd_camera_velocity
+from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
 from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
@@ -46,10 +47,6 @@ class FruitObservation:
     v_px: float
     r_px: float
     quality: float = 1.0
-
-    def is_valid(self) -> bool:
-        """Finite centre and a positive finite radius."""
-        return all(math.isfinite(x) for x in (self.u_px, self.v_px, self.r_px)) and self.r_px > 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,12 +133,18 @@ class Servo:
     def step(
         self, observation: FruitObservation | None, laser_range_m: float | None, q_rad: Array, t_s: float
     ) -> tuple[Array, Telemetry]:
-        """One control cycle: the joint-velocity command (rad/s) and its telemetry."""
-        q = np.asarray(q_rad, dtype=float)
-        if q.shape != (self.arm.n_joints,) or not np.all(np.isfinite(q)):
-            return self._brake(t_s, Status.SENSOR_FAULT, "joint state missing or not finite")
-        if not math.isfinite(t_s) or (math.isfinite(self._t_prev_s) and t_s <= self._t_prev_s):
-            return self._brake(t_s, Status.SENSOR_FAULT, "time stamp not finite or not increasing")
+        """One control cycle: the joint-velocity command (rad/s) and its telemetry.
+
+        Every argument is checked first (``control.inputs``): whatever is handed in, the call
+        returns a finite command inside the limits and never raises.
+        """
+        t = real_number(t_s)
+        if t is None or (math.isfinite(self._t_prev_s) and t <= self._t_prev_s):
+            return self._brake(self._t_prev_s, Status.SENSOR_FAULT, f"time stamp {t_s!r} not finite or not increasing")
+        t_s = t
+        q, why = joint_vector(q_rad, self.arm.n_joints)
+        if q is None:
+            return self._brake(t_s, Status.SENSOR_FAULT, why)
         dt = t_s - self._t_prev_s if math.isfinite(self._t_prev_s) else self.cfg.control.period_s
         self._t_prev_s = t_s
         if math.isnan(self._sup.t_start_s):
@@ -163,26 +166,32 @@ class Servo:
         joint = self._joint_near_limit(q)
         if joint is not None:
             return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin")
-        if observation is None or not observation.is_valid():
+        cam = self.cfg.camera
+        seen = None if observation is None else check_observation(observation, cam.width_px, cam.height_px, cam.f_px)
+        if seen is None or not seen.ok:
             if self._fills_image(t_s):
                 return self._servo(None, laser_range_m, t_s, T_base_cam, J)
-            if t_s - self._sup.t_last_seen_s > self.cfg.limits.lost_timeout_s:
-                return self._brake(t_s, Status.TARGET_LOST, f"no fruit seen for {t_s - self._sup.t_last_seen_s:.2f} s")
-            self._memory = _ErrorMemory()
-            return self._brake(t_s, Status.RUNNING, "target not seen: slowing down")
-        self._sup.t_last_seen_s = t_s
-        return self._servo(observation, laser_range_m, t_s, T_base_cam, J)
+            return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
+        return self._servo(seen, laser_range_m, t_s, T_base_cam, J)
+
+    def _not_seen(self, t_s: float, why: str) -> tuple[Array, Telemetry]:
+        """No usable observation this cycle: slow down, and after ``lost_timeout_s`` stop for good."""
+        if t_s - self._sup.t_last_seen_s > self.cfg.limits.lost_timeout_s:
+            return self._brake(t_s, Status.TARGET_LOST, f"no fruit seen for {t_s - self._sup.t_last_seen_s:.2f} s ({why})")
+        self._memory = _ErrorMemory()
+        return self._brake(t_s, Status.RUNNING, f"{why}: slowing down")
 
     def _fills_image(self, t_s: float) -> bool:
         """Last seen with the laser spot on the fruit (e <= delta_n), and now so close (by a fresh laser
         depth) that the fruit overfills the image (SPEC section 10)."""
         z = self._laser.depth_m(t_s, self.cfg.depth.laser_timeout_s)
         cam = self.cfg.camera
-        return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None and self._fruit_xy_cam_m is not None
+        return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None and z > 0.0
+                and self._fruit_xy_cam_m is not None
                 and cam.f_px * self.cfg.depth.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
     def _servo(
-        self, obs: FruitObservation | None, laser_range_m: float | None, t_s: float, T_base_cam: Array, J: Array
+        self, obs: ObservationCheck | None, laser_range_m: object, t_s: float, T_base_cam: Array, J: Array
     ) -> tuple[Array, Telemetry]:
         """The law of one cycle. Without an observation (the fruit fills the image) the laser carries
         the last stretch, as in the paper, and the fruit's lateral place is dead-reckoned from the
@@ -208,7 +217,10 @@ class Servo:
         plan = plan_depth_and_speed(
             self.method, stage_e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
         )
+        if not plan.z_m > 0.0:  # eq. 2 holds for a point in front of the camera only
+            return self._not_seen(t_s, f"depth {plan.z_m:.4g} m for the law is not positive")
         if obs is not None:
+            self._sup.t_last_seen_s = t_s
             self._sup.last_e_px = e
             self._fruit_xy_cam_m = np.array([du, dv]) * (plan.z_m + lead) / cam.f_px
         record = dict(
@@ -245,13 +257,14 @@ class Servo:
         )
 
     def _fold_in_laser(
-        self, range_m: float | None, du: float, dv: float, e: float, z_radius: float, t_s: float
+        self, range_m: object, du: float, dv: float, e: float, z_radius: float, t_s: float
     ) -> tuple[float, Refusal]:
         """Convert a laser range to a centre depth and update the filter; (depth or NaN, refusal)."""
         dep, ctl, cam = self.cfg.depth, self.cfg.control, self.cfg.camera
         if range_m is None:
             return NAN, Refusal.MISSING
-        if not math.isfinite(range_m):
+        range_m = real_number(range_m)
+        if range_m is None:
             return NAN, Refusal.NOT_FINITE
         if not dep.laser_min_m <= range_m <= dep.laser_max_m:
             return NAN, Refusal.OUT_OF_RANGE
