@@ -22,8 +22,16 @@ class ConfigError(ValueError):
     """A configuration value that is out of range, of the wrong type or unknown."""
 
     def __init__(self, key: str, value: Any, allowed: str) -> None:
-        super().__init__(f"config {key} = {value!r} is not allowed: {allowed}")
+        super().__init__(f"config {key} = {_shown(value)} is not allowed: {allowed}")
         self.key, self.value, self.allowed = key, value, allowed
+
+
+def _shown(value: Any) -> str:
+    """A value as the refusal prints it: its repr, cut short (an integer of 5,000 digits has no repr)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
+        return f"<an integer of {len(format(abs(value), 'x')) * 4} bits>"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,6 +44,10 @@ class Range:
     hi_open: bool = False
 
     def contains(self, x: float) -> bool:
+        try:
+            x = float(x)
+        except OverflowError:  # an integer too large for a float is outside every range
+            return False
         above = x > self.lo if self.lo_open else x >= self.lo
         below = x < self.hi if self.hi_open else x <= self.hi
         return math.isfinite(x) and above and below
@@ -92,7 +104,7 @@ def _check_value(key: str, value: Any, default: Any, rng: Range | None) -> None:
 def _check_number(key: str, x: Any, rng: Range | None) -> None:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         raise ConfigError(key, x, rng.describe() if rng else "a number")
-    if rng is not None and not rng.contains(float(x)):
+    if rng is not None and not rng.contains(x):
         raise ConfigError(key, x, rng.describe())
 
 
@@ -233,6 +245,14 @@ class PerceptionParams(_Validated):
             raise ConfigError("perception.detector", self.detector, "color or yolo")
         if self.device not in ("cpu", "cuda"):
             raise ConfigError("perception.device", self.device, "cpu or cuda")
+        if self.h_low_max >= self.h_high_min:
+            raise ConfigError("perception.h_low_max", self.h_low_max,
+                              f"below h_high_min = {self.h_high_min} (the two red hue bands may not cross)")
+        if self.yolo_input_px != 0 and (self.yolo_input_px < 32 or self.yolo_input_px % 32):
+            raise ConfigError("perception.yolo_input_px", self.yolo_input_px,
+                              "0 (as trained) or a multiple of 32 from 32 up (the YOLO networks' stride)")
+        if self.model != "builtin" and not Path(self.model).is_file():
+            raise ConfigError("perception.model", self.model, "builtin, or the path of an existing ONNX file")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -246,6 +266,26 @@ class FruitservoConfig:
     limits: LimitParams = field(default_factory=LimitParams)
     hand_eye: HandEyeParams = field(default_factory=HandEyeParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
+
+    def __post_init__(self) -> None:
+        """Rules across sections: a goal outside the fruit and in the laser's range, timeouts of a period or more."""
+        ctl, dep, lim = self.control, self.depth, self.limits
+        if ctl.z_star_m <= dep.fruit_radius_m:
+            raise ConfigError("control.z_star_m", ctl.z_star_m,
+                              f"larger than depth.fruit_radius_m = {dep.fruit_radius_m:g} (a goal outside the fruit)")
+        surface_m = ctl.z_star_m - dep.fruit_radius_m
+        if not dep.laser_min_m <= surface_m <= dep.laser_max_m:
+            raise ConfigError("control.z_star_m", ctl.z_star_m,
+                              f"a goal whose laser range z* - r_a = {surface_m:g} m is inside "
+                              f"[depth.laser_min_m, depth.laser_max_m] = [{dep.laser_min_m:g}, {dep.laser_max_m:g}] m")
+        if math.hypot(*dep.laser_offset_m) >= dep.fruit_radius_m:
+            raise ConfigError("depth.laser_offset_m", list(dep.laser_offset_m),
+                              f"closer to the optical axis than depth.fruit_radius_m = {dep.fruit_radius_m:g} "
+                              "(else the beam misses a centred fruit)")
+        for key, value in (("depth.laser_timeout_s", dep.laser_timeout_s), ("limits.lost_timeout_s", lim.lost_timeout_s),
+                           ("limits.max_duration_s", lim.max_duration_s)):
+            if value < ctl.period_s:
+                raise ConfigError(key, value, f"at least one control period, control.period_s = {ctl.period_s:g} s")
 
 
 def from_dict(data: dict[str, Any], base: FruitservoConfig | None = None) -> FruitservoConfig:
@@ -272,20 +312,22 @@ def _coerce(value: Any, default: Any) -> Any:
     """TOML lists become tuples and integers become floats where the parameter is a float."""
     if isinstance(value, list):
         return tuple(_coerce(v, default[0] if isinstance(default, tuple) and default else 0.0) for v in value)
-    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool) and abs(value) < 2**1000:
         return float(value)
-    return value
+    return value  # anything else is checked, and refused if it does not fit, by the section
 
 
 def load_config(path: str | Path | None = None) -> FruitservoConfig:
     """Paper defaults, overridden by the TOML file at ``path`` if one is given."""
     if path is None:
         return FruitservoConfig()
-    with open(path, "rb") as fh:
-        try:
+    try:
+        with open(path, "rb") as fh:
             data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(str(path), "<file>", f"valid TOML ({exc})") from exc
+    except OSError as exc:
+        raise ConfigError(str(path), "<file>", f"a readable file ({exc.strerror or exc})") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ConfigError(str(path), "<file>", f"valid UTF-8 TOML ({type(exc).__name__}: {str(exc)[:200]})") from exc
     return from_dict(data)
 
 
