@@ -64,3 +64,104 @@ def test_a_longer_campaign_extends_a_finished_one(tmp_path):
     run_campaign(CampaignSpec("paper-nonsingular", "continuous", 5), tmp_path, progress=False)
     result = run_campaign(CampaignSpec("paper-nonsingular", "continuous", 8), tmp_path, progress=False)
     assert result.summary["trials_run_now"] == 3 and len(result.rows) == 8
+
+
+def _reference(tmp_path: Path, trials: int = 12) -> tuple[CampaignSpec, str]:
+    spec = CampaignSpec("paper-nonsingular", "continuous", trials, seed=5)
+    run_campaign(spec, tmp_path / "reference", workers=1, progress=False)
+    return spec, _table(tmp_path / "reference")
+
+
+@pytest.mark.parametrize("damage", ["cut inside the last cell", "NUL-filled tail", "cut inside a middle cell"])
+def test_a_torn_table_is_resumed_to_exactly_the_uninterrupted_one(tmp_path, damage):
+    spec, reference = _reference(tmp_path)
+    out = tmp_path / "torn"
+    out.mkdir()
+    (out / "campaign.json").write_text((tmp_path / "reference" / "campaign.json").read_text())
+    lines = reference.splitlines(keepends=True)
+    if damage == "cut inside the last cell":   # the same number of fields, the last value shortened
+        torn = "".join(lines[:-1]) + lines[-1][:-4] + "\n"
+        assert torn.splitlines()[-1].count(",") == lines[-1].count(",")
+    elif damage == "NUL-filled tail":           # what a file system leaves after a crash
+        torn = "".join(lines[:-1]) + "\0" * len(lines[-1])
+    else:                                       # any line, not only the last
+        cells = lines[5].split(",")
+        cells[3] = cells[3][:-2]
+        torn = "".join(lines[:5]) + ",".join(cells) + "".join(lines[6:])
+    (out / "trials.csv").write_text(torn)
+    result = run_campaign(spec, out, workers=1, progress=False)
+    assert result.summary["trials_run_now"] == 1 and len(result.summary["rows_dropped"]) == 1
+    assert _table(out) == reference
+
+
+def test_a_table_without_its_record_is_refused(tmp_path):
+    spec, reference = _reference(tmp_path)
+    out = tmp_path / "foreign"
+    out.mkdir()
+    (out / "trials.csv").write_text(reference)
+    with pytest.raises(ValueError, match="without its campaign.json"):
+        run_campaign(spec, out, workers=1, progress=False)
+    assert (out / "trials.csv").read_text() == reference  # nothing lost
+
+
+def test_another_campaigns_table_under_this_record_is_refused(tmp_path):
+    spec, _ = _reference(tmp_path)
+    other = CampaignSpec("paper-nonsingular", "continuous", 12, seed=6)
+    run_campaign(other, tmp_path / "other", workers=1, progress=False)
+    out = tmp_path / "mixed"
+    out.mkdir()
+    (out / "campaign.json").write_text((tmp_path / "reference" / "campaign.json").read_text())
+    (out / "trials.csv").write_text(_table(tmp_path / "other"))
+    with pytest.raises(ValueError, match="another campaign's table"):
+        run_campaign(spec, out, workers=1, progress=False)
+
+
+def test_a_shorter_campaign_into_a_longer_folder_is_refused_and_keeps_the_table(tmp_path):
+    spec, reference = _reference(tmp_path)
+    shorter = CampaignSpec(spec.scenario, spec.method, 5, seed=spec.seed)
+    with pytest.raises(ValueError, match="holds a campaign of 12 trials and 5 were asked for"):
+        run_campaign(shorter, tmp_path / "reference", workers=1, progress=False)
+    assert _table(tmp_path / "reference") == reference
+    assert '"trials": 12' in (tmp_path / "reference" / "campaign.json").read_text()
+
+
+def _descendants(pid: int) -> set[int]:
+    found, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                children = (task / "children").read_text().split()
+            except OSError:
+                continue
+            for child in map(int, children):
+                if child not in found:
+                    found.add(child)
+                    todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process tree from /proc (Linux)")
+def test_a_sigkilled_two_worker_campaign_leaves_no_process_behind(tmp_path):
+    cmd = [sys.executable, "-m", "fruitservo.cli", "campaign", "--scenario", "paper-nonsingular", "--trials", "400",
+           "--workers", "2", "--out", str(tmp_path / "c")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(read_table(tmp_path / "c" / "trials.csv")) < 10:
+        time.sleep(0.2)
+    children = _descendants(proc.pid)
+    assert len(children) >= 3  # two workers and the resource tracker
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(c) for c in children):
+        time.sleep(0.1)
+    assert not [c for c in children if _alive(c)]

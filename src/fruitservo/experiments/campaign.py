@@ -5,6 +5,12 @@ same whether it runs on one process, K processes or a cluster. Rows are appended
 trials finish (each flushed to disk), so an interrupted campaign resumes where it stopped: trials
 already in the table are not run again. When the campaign completes, the table is rewritten
 sorted by trial index.
+
+Nothing measured is lost and nothing untrusted is kept: each row carries a CRC-32 of its cells,
+so a row torn by a kill (cut inside a cell, a NUL-filled tail) is dropped and its trial run
+again; a row whose seed is not the one its index derives from, a table without its
+``campaign.json``, or a folder holding more trials than asked for is refused with the reason.
+Worker processes end with the campaign's process, however it ends.
 """
 
 from __future__ import annotations
@@ -15,7 +21,9 @@ import json
 import math
 import os
 import sys
+import threading
 import time
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -32,6 +40,11 @@ RESULT_COLUMNS = (
     "error_x_mm", "error_y_mm", "error_z_mm", "error_mm", "drift_roll_rad", "drift_pitch_rad", "drift_yaw_rad",
     "peak_joint_speed_rad_s", "min_sigma", "cycles",
 )
+CHECK_COLUMN = "row_crc32"  # last column: CRC-32 of the row's other cells as written
+
+
+class CampaignFolderError(ValueError):
+    """A campaign folder that cannot be resumed as asked (another campaign's, or more trials than asked)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,22 +106,34 @@ def run_one(spec: CampaignSpec, index: int) -> dict:
     return row
 
 
+def row_checksum(cells: list[str]) -> str:
+    """CRC-32 of a row's cells (as written, in column order), as 8 hex digits."""
+    return f"{zlib.crc32(chr(31).join(cells).encode()):08x}"
+
+
 def read_table(path: Path) -> list[dict]:
-    """Rows of a campaign table; a last line cut short by an interruption is ignored."""
+    """The rows of a campaign table that can be trusted: complete, with a matching checksum."""
+    return _read_checked(path)[0]
+
+
+def _read_checked(path: Path) -> tuple[list[dict], list[str]]:
+    """(trusted rows, why each other line was dropped)."""
     if not path.exists():
-        return []
-    with open(path, newline="") as fh:
+        return [], []
+    with open(path, newline="", encoding="utf-8", errors="replace") as fh:
         lines = fh.read().splitlines()
     if not lines:
-        return []
-    header = next(csv.reader([lines[0]]))
-    rows = []
-    for values in csv.reader(lines[1:]):
-        if len(values) == len(header):
-            rows.append(dict(zip(header, values)))
-    return rows
-
-
+        return [], []
+    header = next(csv.reader([lines[0]]), [])
+    if not header or header[-1] != CHECK_COLUMN:
+        raise CampaignFolderError(f"{path} has no {CHECK_COLUMN} column: not a table of this version's campaigns")
+    rows, dropped = [], []
+    for number, values in enumerate(csv.reader(lines[1:]), start=2):
+        if len(values) != len(header) or row_checksum(values[:-1]) != values[-1]:
+            dropped.append(f"line {number}: torn or altered (checksum)")
+            continue
+        rows.append(dict(zip(header[:-1], values[:-1])))
+    return rows, dropped
 class _TableWriter:
     """Appends rows to the CSV table, flushed and synced one by one."""
 
@@ -116,25 +141,34 @@ class _TableWriter:
         self.path = path
         self.header: list[str] | None = list(existing[0]) if existing else None
         if existing:
-            self._rewrite(existing)  # drops a partial last line left by a kill
+            self._rewrite(existing)  # drops the lines that could not be trusted
         self._fh = None
 
     def _rewrite(self, rows: list[dict]) -> None:
         tmp = self.path.with_suffix(".tmp")
         with open(tmp, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=self.header)
-            writer.writeheader()
-            writer.writerows(rows)
+            self._write_header(fh)
+            for row in rows:
+                self._write_row(fh, row)
         os.replace(tmp, self.path)
+
+    def _write_header(self, fh) -> None:
+        assert self.header is not None
+        csv.writer(fh).writerow([*self.header, CHECK_COLUMN])
+
+    def _write_row(self, fh, row: dict) -> None:
+        assert self.header is not None
+        cells = [str(_cell(row[k])) for k in self.header]
+        csv.writer(fh).writerow([*cells, row_checksum(cells)])
 
     def append(self, row: dict) -> None:
         if self.header is None:
             self.header = list(row)
             self._fh = open(self.path, "w", newline="")
-            csv.DictWriter(self._fh, fieldnames=self.header).writeheader()
+            self._write_header(self._fh)
         if self._fh is None:
             self._fh = open(self.path, "a", newline="")
-        csv.DictWriter(self._fh, fieldnames=self.header).writerow({k: _cell(row[k]) for k in self.header})
+        self._write_row(self._fh, row)
         self._fh.flush()
         os.fsync(self._fh.fileno())
 
@@ -156,10 +190,23 @@ def _local_results(spec: CampaignSpec, indices: list[int], workers: int) -> Iter
             yield run_one(spec, i)
         return
     # spawn: worker processes start clean (no inherited OpenGL contexts or Pinocchio data)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=end_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(run_one, spec, i) for i in indices]
         for future in as_completed(futures):
             yield future.result()
+
+
+def end_with_parent(parent_pid: int, poll_s: float = 0.2) -> None:
+    """Worker initializer: end this process as soon as the campaign's process is gone (a SIGKILL
+    gives the pool no chance to stop its workers, which would otherwise run on)."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="end-with-parent", daemon=True).start()
 
 
 def _dask_results(spec: CampaignSpec, indices: list[int], scheduler: str) -> Iterator[dict]:
@@ -211,13 +258,10 @@ def run_campaign(
     meta_path, table_path = out_dir / "campaign.json", out_dir / "trials.csv"
     meta = {"scenario": spec.scenario, "method": spec.method, "trials": spec.trials, "seed": spec.seed,
             "engine": spec.engine, "config": to_dict(spec.resolved_config())}
-    if meta_path.exists():
-        previous = json.loads(meta_path.read_text())
-        if {k: previous.get(k) for k in meta if k != "trials"} != {k: v for k, v in meta.items() if k != "trials"}:
-            raise ValueError(f"{out_dir} holds a different campaign ({previous['scenario']}, {previous['method']}, "
-                             f"seed {previous['seed']}, engine {previous['engine']}): use another --out")
-    meta_path.write_text(json.dumps(meta, indent=1))
-    existing = read_table(table_path)
+    existing, dropped = _resumable_rows(spec, out_dir, meta)
+    tmp = meta_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, meta_path)  # a kill never leaves half a record
     done = {int(r["trial"]) for r in existing}
     todo = [i for i in range(spec.trials) if i not in done]
     writer = _TableWriter(table_path, existing)
@@ -233,9 +277,51 @@ def run_campaign(
     writer.finish()
     rows = read_table(table_path)
     summary = summarize_table(rows) | {"wall_time_s": time.perf_counter() - started, "trials_run_now": len(todo),
+                                       "rows_dropped": dropped,
                                        "workers": workers if not scheduler else f"dask {scheduler}"}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return CampaignResult(rows, summary, table_path)
+
+
+def _resumable_rows(spec: CampaignSpec, out_dir: Path, meta: dict) -> tuple[list[dict], list[str]]:
+    """The rows of ``out_dir`` this campaign can keep, and why any others were dropped; refuses a
+    folder it cannot resume (CampaignFolderError with the reason)."""
+    meta_path, table_path = out_dir / "campaign.json", out_dir / "trials.csv"
+    if not meta_path.exists():
+        if table_path.exists():
+            raise CampaignFolderError(f"{out_dir} holds a trials.csv without its campaign.json: it cannot be told "
+                                      "apart from another campaign's; use another --out")
+        return [], []
+    try:
+        previous = json.loads(meta_path.read_text())
+        same = {k: previous.get(k) for k in meta if k != "trials"} == {k: v for k, v in meta.items() if k != "trials"}
+        previous_trials = int(previous["trials"])
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise CampaignFolderError(f"{meta_path} is unreadable ({exc}): use another --out") from exc
+    if not same:
+        raise CampaignFolderError(f"{out_dir} holds a different campaign ({previous.get('scenario')}, "
+                                  f"{previous.get('method')}, seed {previous.get('seed')}, engine "
+                                  f"{previous.get('engine')}, or another configuration): use another --out")
+    rows, dropped = _read_checked(table_path)
+    kept, seen = [], set()
+    for row in rows:
+        try:
+            index, seed = int(row["trial"]), int(row["seed"])
+        except (KeyError, ValueError) as exc:
+            raise CampaignFolderError(f"{table_path} has a row without a trial index and seed ({exc})") from exc
+        if seed != trial_seed(spec.seed, index):
+            raise CampaignFolderError(f"{table_path}: trial {index} has seed {seed}, not the {trial_seed(spec.seed, index)} "
+                                      f"of campaign seed {spec.seed}: another campaign's table; use another --out")
+        if index in seen:
+            dropped.append(f"trial {index}: a second row")
+            continue
+        seen.add(index)
+        kept.append(row)
+    larger = max([previous_trials, *(i + 1 for i in seen)])
+    if spec.trials < larger:
+        raise CampaignFolderError(f"{out_dir} holds a campaign of {larger} trials and {spec.trials} were asked for: "
+                                  f"pass --trials {larger} or more to resume it, or use another --out")
+    return kept, dropped
 
 
 def summarize_table(rows: list[dict]) -> dict:
