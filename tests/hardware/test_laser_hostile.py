@@ -63,8 +63,9 @@ def _hostile_line(rng: np.random.Generator) -> bytes:
     roll = rng.random()
     if roll < 0.5:
         return ERROR_LINES[rng.integers(len(ERROR_LINES))]
-    if roll < 0.8:  # random bytes without line ends
-        return bytes(b for b in rng.integers(0, 256, rng.integers(1, 30)).astype(np.uint8).tobytes() if b not in b"\r\n")
+    if roll < 0.8:  # random bytes without line ends, one of them not ASCII (so never a distance in any grammar)
+        noise = bytes(b for b in rng.integers(0, 256, rng.integers(1, 30)).astype(np.uint8).tobytes() if b not in b"\r\n")
+        return noise + bytes([int(rng.integers(128, 256))])
     if roll < 0.9:
         return b"9" * int(rng.integers(400, 900))  # a number too long to be a reading, or no line end in time
     return b"D=" + f"{rng.uniform(1001, 99999):.1f}".encode() + b"mm"  # a real number, outside the sensor's range
@@ -180,6 +181,10 @@ def frame(body: bytes) -> bytes:
 UNIT = 3
 
 
+def _flip_last(data: bytes) -> bytes:
+    return data[:-1] + bytes([data[-1] ^ 0xFF])
+
+
 def hostile_reply(rng: np.random.Generator, value: int) -> bytes:
     """A reply to a read of one holding register that must not give a distance."""
     data = struct.pack(">H", value)
@@ -193,7 +198,7 @@ def hostile_reply(rng: np.random.Generator, value: int) -> bytes:
         lambda: frame(bytes([UNIT, 16]) + struct.pack(">HH", 4, 1)),    # a function-16 reply
         lambda: frame(bytes([UNIT, 0x83, 2])),                          # exception: illegal address
         lambda: frame(bytes([UNIT + 2, 3, 2]) + data),                  # another unit's reply
-        lambda: (frame(bytes([UNIT, 3, 2]) + data))[:-1] + b"\x00",     # CRC wrong
+        lambda: _flip_last(frame(bytes([UNIT, 3, 2]) + data)),          # CRC wrong
         lambda: frame(bytes([UNIT, 3, 2]) + data)[:4],                  # cut short
         lambda: rng.integers(0, 256, int(rng.integers(1, 12))).astype(np.uint8).tobytes(),  # garbage
         lambda: b"",                                                    # silence
