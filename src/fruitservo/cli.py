@@ -290,6 +290,8 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
     from fruitservo.perception.train import TrainSettings, train_detector
 
     settings = TrainSettings(imgsz=args.imgsz, epochs=args.epochs, time_h=args.time_h, device=args.device)
+    if not args.export_only and not args.dataset:
+        raise ConfigError("train-detector", None, "a DATASET folder (or --export-only to export a finished run)")
     if args.export_only:
         from fruitservo.perception.train import export_detector
 
@@ -402,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.set_defaults(func=cmd_bench)
 
     train = sub.add_parser("train-detector", help="train the YOLO apple detector (extra: train)")
-    train.add_argument("dataset", help="YOLO-format folder with images/ and labels/")
+    train.add_argument("dataset", nargs="?", help="YOLO-format folder with images/ and labels/ (not with --export-only)")
     train.add_argument("--out", default="runs/detector")
     train.add_argument("--imgsz", type=int, default=416)
     train.add_argument("--epochs", type=int, default=300)
@@ -411,6 +413,21 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--export-only", action="store_true", help="validate and export the best checkpoint in --out")
     train.set_defaults(func=cmd_train_detector)
     return parser
+
+
+# The optional dependency each extra of the package brings (pyproject.toml), by the module that imports it.
+EXTRA_OF_MODULE = {"mujoco": "sim", "cv2": "sim", "onnxruntime": "perception", "distributed": "campaign",
+                   "dask": "campaign", "pymodbus": "hardware", "serial": "hardware", "ultralytics": "train",
+                   "onnx": "train"}
+
+
+def missing_extra(exc: ImportError) -> str:
+    """What to install for a missing optional dependency, from the import error."""
+    module = (exc.name or "").split(".")[0]
+    extra = EXTRA_OF_MODULE.get(module)
+    if extra is None:
+        return f"a module it needs is missing ({exc})"
+    return f"needs the optional dependency {module!r}: pip install 'fruitservo[{extra}]'"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -422,7 +439,10 @@ def main(argv: list[str] | None = None) -> int:
     args.ros_args = extra
     try:
         return int(args.func(args))
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
+    except ImportError as exc:
+        print(f"fruitservo {args.command}: {missing_extra(exc)}", file=sys.stderr)
+        return 2
+    except (ConfigError, OSError, ValueError) as exc:
         print(f"fruitservo: {exc}", file=sys.stderr)
         return 2
 

@@ -30,3 +30,40 @@ def test_cli_scenarios_are_the_simulators():
     from fruitservo.sim.scenarios import SIM_SCENARIOS
 
     assert SCENARIOS == SIM_SCENARIOS
+
+
+def _cli(*args, blocked: str | None = None):
+    """The installed CLI in a fresh interpreter, optionally with one module made unimportable."""
+    import subprocess
+    import sys
+
+    code = "import sys\n"
+    if blocked:
+        code += f"sys.modules[{blocked!r}] = None\n"  # what Python does for a module that is not installed
+    code += "from fruitservo.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_a_missing_extra_names_the_pip_install_that_brings_it(tmp_path):
+    done = _cli("sim", "--out", str(tmp_path / "run"), blocked="cv2")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "pip install 'fruitservo[sim]'" in done.stderr and "cv2" in done.stderr
+
+
+def test_campaign_of_a_scenario_the_engine_cannot_run_is_refused_before_writing(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert main(["campaign", "--scenario", "orchard", "--trials", "2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "does not run on the point engine" in err and "--engine mujoco" in err
+    assert not out.exists()
+
+
+def test_train_detector_export_only_needs_no_dataset(tmp_path, capsys):
+    assert main(["train-detector", "--export-only", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "must be the folder of a train-detector run" in err and "DATASET" not in err
+
+
+def test_train_detector_without_a_dataset_is_a_clear_error(capsys):
+    assert main(["train-detector"]) == 2
+    assert "a DATASET folder (or --export-only" in capsys.readouterr().err

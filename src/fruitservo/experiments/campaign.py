@@ -58,6 +58,21 @@ class CampaignSpec:
     engine: str = "point"
     config: dict | None = None  # overrides of the paper defaults, as a TOML-like dict
 
+    def validate(self) -> None:
+        """Refuse, before anything is written, a campaign no trial of which could run."""
+        from fruitservo.sim.scenarios import POINT_SCENARIOS, SIM_SCENARIOS
+
+        if self.engine not in ENGINES:
+            raise ValueError(f"unknown engine {self.engine!r}: one of {', '.join(ENGINES)}")
+        scenarios = POINT_SCENARIOS if self.engine == "point" else SIM_SCENARIOS
+        if self.scenario not in scenarios:
+            raise ValueError(f"scenario {self.scenario!r} does not run on the {self.engine} engine: one of "
+                             f"{', '.join(scenarios)}" + (" (orchard needs rendered images: --engine mujoco)"
+                                                          if self.scenario == "orchard" else ""))
+        if self.trials < 1:
+            raise ValueError(f"--trials {self.trials}: at least 1")
+        self.resolved_config()
+
     def resolved_config(self) -> FruitservoConfig:
         """The configuration with the campaign's method."""
         cfg = from_dict(self.config or {})
@@ -254,6 +269,7 @@ def run_campaign(
     on_row: Callable[[dict], None] | None = None,
 ) -> CampaignResult:
     """Run (or resume) a campaign into ``out_dir``: ``trials.csv``, ``campaign.json``, ``summary.json``."""
+    spec.validate()
     out_dir.mkdir(parents=True, exist_ok=True)
     meta_path, table_path = out_dir / "campaign.json", out_dir / "trials.csv"
     meta = {"scenario": spec.scenario, "method": spec.method, "trials": spec.trials, "seed": spec.seed,

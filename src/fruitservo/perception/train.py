@@ -92,10 +92,13 @@ def train_detector(dataset_dir: Path, out_dir: Path, settings: TrainSettings) ->
 def export_detector(out_dir: Path, settings: TrainSettings) -> Path:
     """Validate the best checkpoint of a run in ``out_dir`` on the held-out photos, export it to ONNX
     and write its card (settings, epochs, metrics, validation photos, attribution)."""
+    checkpoint, data_yaml = out_dir / "run" / "weights" / "best.pt", out_dir / "data" / "data.yaml"
+    for needed in (checkpoint, data_yaml):
+        if not needed.is_file():
+            raise FileNotFoundError(f"no {needed}: --out must be the folder of a train-detector run")
     from ultralytics import YOLO
 
-    data_yaml = out_dir / "data" / "data.yaml"
-    best = YOLO(str(out_dir / "run" / "weights" / "best.pt"))
+    best = YOLO(str(checkpoint))
     metrics = best.val(data=str(data_yaml), imgsz=settings.imgsz, device=settings.device, plots=False, verbose=False)
     onnx_path = Path(best.export(format="onnx", imgsz=settings.imgsz, simplify=True, dynamic=True))
     shutil.copyfile(onnx_path, out_dir / "model.onnx")
