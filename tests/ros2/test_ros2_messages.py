@@ -8,9 +8,11 @@ pytest.importorskip("rclpy", reason="the ROS 2 suite runs in the .venv-ros envir
 import cv2  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
-from fruitservo.backends.ros2 import image_to_rgb  # noqa: E402
+from fruitservo.backends.ros_messages import MessageRefused, image_to_rgb  # noqa: E402
+from fruitservo.config import CameraParams  # noqa: E402
 
-RGB = np.random.default_rng(0).integers(0, 255, (6, 5, 3), dtype=np.uint8)
+RGB = np.random.default_rng(0).integers(0, 255, (16, 20, 3), dtype=np.uint8)
+CAMERA = CameraParams(width_px=20, height_px=16, u0_px=9.5, v0_px=7.5)
 
 
 def message(encoding, array, pad=0):
@@ -27,11 +29,11 @@ def message(encoding, array, pad=0):
      ("bgra8", np.dstack([RGB[..., ::-1], np.zeros(RGB.shape[:2], np.uint8)]))],
 )
 def test_encodings_give_rgb(encoding, array):
-    assert np.array_equal(image_to_rgb(message(encoding, np.ascontiguousarray(array), pad=3)), RGB)
+    assert np.array_equal(image_to_rgb(message(encoding, np.ascontiguousarray(array), pad=3), CAMERA), RGB)
 
 
 def test_mono_and_unknown_encodings():
     gray = cv2.cvtColor(RGB, cv2.COLOR_RGB2GRAY)
-    assert np.array_equal(image_to_rgb(message("mono8", gray))[..., 1], gray)
-    with pytest.raises(ValueError, match="16UC1"):
-        image_to_rgb(message("16UC1", gray))
+    assert np.array_equal(image_to_rgb(message("mono8", gray), CAMERA)[..., 1], gray)
+    with pytest.raises(MessageRefused, match="16UC1"):
+        image_to_rgb(message("16UC1", gray), CAMERA)

@@ -88,6 +88,11 @@ class SafetyLayer:
         self._latch.reasons.add(Stop.ESTOP)
         self._latch.detail = f"emergency stop: {why}"
 
+    @property
+    def latched(self) -> str:
+        """The latched stops, comma-separated ('' when none): they hold until ``reset``."""
+        return ", ".join(sorted(self._latch.reasons))
+
     def reset(self) -> None:
         """Clear latched stops (the operator has checked the arm)."""
         self._latch = _Latch()
