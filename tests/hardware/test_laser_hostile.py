@@ -102,17 +102,6 @@ def hostile_ascii(ptys: PtyPair, lines: int, seed: int) -> dict[str, int]:
     return counts
 
 
-def test_ascii_hostile_lines_give_no_distance_and_the_next_good_line_is_read(ptys):
-    counts = hostile_ascii(ptys, 150, seed=1)
-    assert counts == {"hostile": 150, "made_up": 0, "recovered": 150}
-
-
-@pytest.mark.slow
-def test_ascii_600_hostile_lines(ptys):
-    counts = hostile_ascii(ptys, 600, seed=2)
-    assert counts == {"hostile": 600, "made_up": 0, "recovered": 600}
-
-
 def test_ascii_cr_only_lines_are_parsed_and_the_buffer_stays_bounded(ptys):
     laser = AsciiLaser(AsciiLaserParams(port=ptys.b, max_age_s=1.0, max_line_bytes=64))
     with open(ptys.a, "wb", buffering=0) as writer:
@@ -252,17 +241,6 @@ def hostile_modbus(ptys: PtyPair, frames: int, seed: int) -> dict[str, int]:
     return counts
 
 
-def test_modbus_hostile_replies_give_no_distance_and_the_next_good_reply_is_read(ptys):
-    counts = hostile_modbus(ptys, 150, seed=3)
-    assert counts == {"hostile": 150, "made_up": 0, "recovered": 150}
-
-
-@pytest.mark.slow
-def test_modbus_600_hostile_replies(ptys):
-    counts = hostile_modbus(ptys, 600, seed=4)
-    assert counts == {"hostile": 600, "made_up": 0, "recovered": 600}
-
-
 def test_modbus_port_that_vanishes_is_reported_and_reconnected(ptys):
     peer = RawModbusPeer(ptys.a)
     good = frame(bytes([UNIT, 3, 2]) + struct.pack(">H", 2000))
@@ -286,3 +264,15 @@ def test_modbus_port_that_vanishes_is_reported_and_reconnected(ptys):
     assert reading.range_m == pytest.approx(0.2)
     laser.close()
     peer.close()
+
+
+@pytest.mark.parametrize(("peer", "count", "seed"), [
+    pytest.param(hostile_ascii, 150, 1, id="ascii"),
+    pytest.param(hostile_ascii, 600, 2, id="ascii-600", marks=pytest.mark.slow),
+    pytest.param(hostile_modbus, 150, 3, id="modbus"),
+    pytest.param(hostile_modbus, 600, 4, id="modbus-600", marks=pytest.mark.slow),
+])
+def test_hostile_input_gives_no_distance_and_the_next_good_reading_is_read(ptys, peer, count, seed):
+    counts = peer(ptys, count, seed)
+    print(f"\n{peer.__name__}: {counts}")
+    assert counts == {"hostile": count, "made_up": 0, "recovered": count}

@@ -3,9 +3,6 @@ images, laser ranges and joint states; the `fruitservo ros2` node, in its own pr
 velocities that drive the simulated arm."""
 
 import json
-import os
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -22,30 +19,16 @@ from fruitservo.config import FruitservoConfig  # noqa: E402
 from fruitservo.runs import run_sim  # noqa: E402
 from fruitservo.sim.scenarios import sim_scenario  # noqa: E402
 
-DOMAIN = str(40 + os.getpid() % 50)
-
-
 def stamp(msg, t):
     msg.header.stamp.sec = int(t)
     msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9))
 
 
 @pytest.fixture
-def ros_env(monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", DOMAIN)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    node = subprocess.Popen([sys.executable, "-m", "fruitservo.cli", "ros2", "--ros-args", "-p", "max_input_age_s:=0.5"],
-                            env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+def ros_env(node_process):
     rclpy.init()
-    yield node
+    yield node_process
     rclpy.shutdown()
-    node.terminate()
-    try:
-        out, _ = node.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        node.kill()
-        out, _ = node.communicate()
-    print(out[-2000:])
 
 
 class Bench:

@@ -7,8 +7,6 @@ import json
 import math
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -82,6 +80,14 @@ def malformed_messages(joint_names) -> list[tuple[str, object]]:
             ("range", Range(min_range=0.005, max_range=1.0, range=math.nan)),
             ("range", Range(min_range=-1.0, max_range=1.0, range=-0.5))]
     return out
+
+
+def frame_messages(sim, joint_names, t0: float):
+    """The good messages of each next simulated frame, stamped one control period apart."""
+    t = t0
+    while True:
+        t += CFG.control.period_s
+        yield good_messages(sim.sense(), joint_names, t)
 
 
 class Garbage:
@@ -222,12 +228,11 @@ def test_malformed_and_garbage_messages_idle_and_moving(ros_context, jaka):
 def test_stop_then_start_does_not_move_and_camera_info_while_braking_changes_nothing(ros_context, jaka):
     node = InProcessNode(ros_context)
     scenario = sim_scenario("paper-nonsingular", jaka, CFG, seed=0)
-    t = 2000.0
     with scenario.make_sim(jaka, CFG) as sim:
+        stream = frame_messages(sim, jaka.joint_names, 2000.0)
+
         def cycle():
-            nonlocal t
-            t += CFG.control.period_s
-            for kind, msg in good_messages(sim.sense(), jaka.joint_names, t).items():
+            for kind, msg in next(stream).items():
                 node.feed(kind, msg)
             sim.apply(node.commands[-1])
 
@@ -253,22 +258,16 @@ def test_stop_then_start_does_not_move_and_camera_info_while_braking_changes_not
 
 
 @pytest.fixture
-def node_process(monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", DOMAIN)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    proc = subprocess.Popen([sys.executable, "-m", "fruitservo.cli", "ros2", "--ros-args", "-p", "max_input_age_s:=0.5"],
-                            env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+def bench_context(node_process):
     context = rclpy.Context()
     rclpy.init(context=context)
-    yield proc, context
+    yield node_process, context
     rclpy.shutdown(context=context)
-    if proc.poll() is None:
-        proc.kill()
-    print(proc.communicate()[0][-3000:])
 
 
-def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(node_process, jaka):
-    proc, context = node_process
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(bench_context, jaka, signum):
+    proc, context = bench_context
     bench = rclpy.create_node("hostile_bench", context=context)
     pubs = {"joints": bench.create_publisher(JointState, "/joint_states", qos_profile_sensor_data),
             "range": bench.create_publisher(Range, "/laser/range", qos_profile_sensor_data),
@@ -288,12 +287,11 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(node_process,
             executor.spin_once(timeout_sec=0.002)
 
     scenario = sim_scenario("paper-nonsingular", jaka, CFG, seed=0)
-    t = 3000.0
     with scenario.make_sim(jaka, CFG) as sim:
+        stream = frame_messages(sim, jaka.joint_names, 3000.0)
+
         def publish_frame():
-            nonlocal t
-            t += CFG.control.period_s
-            msgs = good_messages(sim.sense(), jaka.joint_names, t)
+            msgs = next(stream)
             pubs["joints"].publish(msgs["joints"])
             pubs["range"].publish(msgs["range"])
             spin(0.005)
@@ -318,7 +316,7 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(node_process,
         moving = commands[-1].copy()
         assert np.max(np.abs(moving)) > 0.05
         n_before = len(commands)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         proc.wait(timeout=20)
         spin(1.0)
     after = commands[n_before:]
@@ -329,6 +327,6 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(node_process,
         assert np.max(np.abs(qd - previous)) <= step + 1e-9  # braked inside the acceleration limit
         previous = qd
     assert any(s.get("refused") for s in statuses)
-    print(f"\nSIGTERM at {np.max(np.abs(moving)):.3f} rad/s: {len(after)} braking commands, last {after[-1].tolist()}")
+    print(f"\n{signal.Signals(signum).name} at {np.max(np.abs(moving)):.3f} rad/s: {len(after)} braking commands, last {after[-1].tolist()}")
     executor.remove_node(bench)
     bench.destroy_node()
