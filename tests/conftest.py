@@ -1,3 +1,7 @@
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -27,3 +31,21 @@ def run_paper(arm, method="continuous", overrides=None, **scenario_kwargs):
 
 def commanded_vz_mm_s(record):
     return np.array([t.v_cam_cmd_m_s[2] for t in record.telemetry]) * 1000.0
+
+
+@pytest.fixture
+def node_process(monkeypatch):
+    """The ROS 2 suite's node: start ``fruitservo ros2`` (watchdog 0.5 s, for loaded machines); print its output when done."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    proc = subprocess.Popen([sys.executable, "-m", "fruitservo.cli", "ros2", "--ros-args", "-p", "max_input_age_s:=0.5"],
+                            env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    yield proc
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        out, _ = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    print(out[-3000:])
