@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from fruitservo.config import from_dict
+from fruitservo.config import from_dict, paper_method
 from fruitservo.control.servo import Servo
 from fruitservo.loop import run_trial
 from fruitservo.robot.arm import load_arm
@@ -22,9 +22,11 @@ def ur5e():
     return load_arm("ur5e")
 
 
-def run_paper(arm, method="continuous", overrides=None, **scenario_kwargs):
-    """One closed-loop point-engine run of paper-nonsingular; returns (record, cfg)."""
+def run_paper(arm, method="continuous", overrides=None, paper=True, **scenario_kwargs):
+    """One closed-loop point-engine run of paper-nonsingular, with the paper's own method unless
+    ``paper`` is False (then the defaults); returns (record, cfg)."""
     cfg = from_dict({"control": {"method": method}, **(overrides or {})})
+    cfg = paper_method(cfg) if paper else cfg
     scenario = paper_nonsingular(arm, cfg, **scenario_kwargs)
     return run_trial(scenario.point_sim(arm, cfg), Servo(arm, cfg)), cfg
 

@@ -67,7 +67,7 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
             while True:
                 t0 = time.perf_counter()
                 frame = sim.sense()
-                observation = perception.observe(frame.image, frame.t_s)
+                observation = perception.observe(frame.image, frame.image_t_s)
                 qd, _ = servo.step(observation, frame.laser_range_m, frame.q_rad, frame.t_s)
                 sim.apply(qd)
                 cycle_ms.append((time.perf_counter() - t0) * 1e3)

@@ -72,6 +72,7 @@ def _print_summary(title: str, s: object) -> None:
           f"error {s.error_mm:.2f} mm (x {s.error_x_mm:+.2f}, y {s.error_y_mm:+.2f}, z {s.error_z_mm:+.2f})")
     print(f"orientation drift RPY ({s.drift_roll_rad:.4f}, {s.drift_pitch_rad:.4f}, {s.drift_yaw_rad:.4f}) rad")
     print(f"peak joint speed {s.peak_joint_speed_rad_s:.3f} rad/s, smallest singular value {s.min_sigma:.3f}")
+    print(f"fruit radius {s.radius_est_mm:.2f} mm (sigma {s.radius_sigma_mm:.2f} mm)")
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -122,6 +123,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         a = s[f"error_{axis}_mm"]
         print(f"  {axis.upper()}: mean {a['mean']:+.2f}, max |.| {a['max_abs']:.2f}, variance {a['variance']:.2f} mm")
     print(f"motion time mean {t['mean']:.2f} s, median {t['median']:.2f}, p95 {t['p95']:.2f}, range {t['min']:.2f}-{t['max']:.2f}")
+    if "radius_error_mm" in s:
+        r = s["radius_error_mm"]
+        print(f"fruit radius error (R-hat - true): mean {r['mean']:+.2f} mm, median |.| {r['median_abs']:.2f}, max |.| {r['max_abs']:.2f}")
     print(f"{s['trials_run_now']} trials run now in {s['wall_time_s']:.1f} s ({s['workers']} workers); table {result.table_path}")
     return 0
 

@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 METHODS = ("continuous", "discontinuous", "traditional")
+RADIUS_MODES = ("estimate", "fixed")
+LATERAL_FINISHES = ("converge", "paper")
 LENGTH_UNITS = {"mm": 1000.0, "m": 1.0}
 
 
@@ -148,12 +150,24 @@ class ControlParams(_Validated):
     stall_cycles: int = _p(5, Range(1, 1000), "stop when z_c has not decreased for this many cycles")
     stall_epsilon_m: float = _p(0.0001, NON_NEGATIVE, "a decrease smaller than this counts as none, m")
     stall_window_m: float = _p(0.005, NON_NEGATIVE, "the stall rule applies only this close to z_c*, m")
+    lateral_finish: str = _p("converge", None, "converge (the lateral error closes with the depth error and the stop "
+                             "rule checks it) or paper (eq. 4's gains, stop on depth alone)")
+    finish_gain_max_s: float = _p(8.0, POSITIVE, "largest lateral gain of the converging finish, 1/s")
+    lateral_tolerance_m: float = _p(0.0003, POSITIVE, "converge: stop only once the lateral error is under this, m")
+    settle_cycles: int = _p(2, Range(1, 100), "the depth must be within stop_tolerance_m this many cycles in a row "
+                            "(one noisy laser reading must not end the approach)")
 
     def _check_relations(self) -> None:
         if self.method not in METHODS:
             raise ConfigError("control.method", self.method, f"one of {', '.join(METHODS)}")
         if self.delta_m_px >= self.delta_n_px:
             raise ConfigError("control.delta_m_px", self.delta_m_px, f"smaller than delta_n_px = {self.delta_n_px}")
+        if self.lateral_finish not in LATERAL_FINISHES:
+            raise ConfigError("control.lateral_finish", self.lateral_finish, " or ".join(LATERAL_FINISHES))
+        if self.finish_gain_max_s * self.period_s > 0.5:
+            raise ConfigError("control.finish_gain_max_s", self.finish_gain_max_s,
+                              f"at most 0.5 / period_s = {0.5 / self.period_s:g} 1/s (with one period of delay a "
+                              "larger discrete gain rings)")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -162,7 +176,12 @@ class DepthParams(_Validated):
 
     _section: ClassVar[str] = "depth"
 
-    fruit_radius_m: float = _p(0.047, POSITIVE, "mean fruit radius r_a, m")
+    fruit_radius_m: float = _p(0.047, POSITIVE, "mean fruit radius r_a, m (the prior when the radius is estimated)")
+    radius_mode: str = _p("estimate", None, "estimate (fuse image radius and laser, then use R-hat) or fixed (the paper: r_a)")
+    radius_prior_sigma_m: float = _p(0.006, POSITIVE, "spread of fruit radii around r_a, m (the estimate's prior)")
+    radius_sigma_px: float = _p(1.0, POSITIVE, "noise of the fitted image radius, px (weights the radius measurements)")
+    radius_gate_sigmas: float = _p(4.0, POSITIVE, "a radius measurement this many sigmas from the estimate is refused")
+    radius_min_quality: float = _p(0.6, Range(0.0, 1.0), "fits of lower quality (hidden or cut outline) measure no radius")
     laser_offset_m: tuple[float, float] = _p((0.020, 0.0), Range(-0.2, 0.2), "laser axis (x, y) in the camera frame, m")
     laser_min_m: float = _p(0.005, NON_NEGATIVE, "shortest valid laser range, m")
     laser_max_m: float = _p(1.0, POSITIVE, "longest valid laser range, m")
@@ -174,6 +193,8 @@ class DepthParams(_Validated):
     def _check_relations(self) -> None:
         if self.laser_min_m >= self.laser_max_m:
             raise ConfigError("depth.laser_min_m", self.laser_min_m, f"smaller than laser_max_m = {self.laser_max_m}")
+        if self.radius_mode not in RADIUS_MODES:
+            raise ConfigError("depth.radius_mode", self.radius_mode, " or ".join(RADIUS_MODES))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -286,6 +307,17 @@ class FruitservoConfig:
                            ("limits.max_duration_s", lim.max_duration_s)):
             if value < ctl.period_s:
                 raise ConfigError(key, value, f"at least one control period, control.period_s = {ctl.period_s:g} s")
+
+
+# The paper's method exactly: eq. 7 and the laser conversion with the fixed mean radius r_a, eq. 4's
+# gains to the end and the stop rule on depth alone. The defaults add the online radius estimate
+# and the converging lateral finish.
+PAPER_METHOD = {"depth": {"radius_mode": "fixed"}, "control": {"lateral_finish": "paper", "settle_cycles": 1}}
+
+
+def paper_method(cfg: FruitservoConfig) -> FruitservoConfig:
+    """``cfg`` with the paper's own method switched on (``PAPER_METHOD``), every other value kept."""
+    return from_dict(PAPER_METHOD, cfg)
 
 
 def from_dict(data: dict[str, Any], base: FruitservoConfig | None = None) -> FruitservoConfig:

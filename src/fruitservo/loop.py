@@ -56,7 +56,7 @@ def run_trial(
         frame = engine.sense()
         observation = frame.observation
         if frame.image is not None and perception is not None:
-            observation = perception.observe(frame.image, frame.t_s)
+            observation = perception.observe(frame.image, frame.image_t_s)
         qd, telemetry = servo.step(observation, frame.laser_range_m, frame.q_rad, frame.t_s)
         if on_cycle is not None:
             on_cycle(frame, telemetry)

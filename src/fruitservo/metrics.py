@@ -38,6 +38,8 @@ class TrialSummary:
     peak_joint_speed_rad_s: float
     min_sigma: float
     cycles: int
+    radius_est_mm: float    # the fruit's radius the servo ended with (R-hat, or r_a when fixed)
+    radius_sigma_mm: float  # its standard deviation
 
     def as_dict(self) -> dict:
         """Plain dict for JSON."""
@@ -63,6 +65,7 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     qd = np.array([x.qd_rad_s for x in tel])
     sigmas = [x.sigma_min for x in tel if np.isfinite(x.sigma_min)]
     combined = float(np.linalg.norm(error))
+    last = tel[-1]
     return TrialSummary(
         status=str(end.status), detail=end.detail,
         success=end.status is Status.REACHED and combined <= SUCCESS_ERROR_M * 1000.0,
@@ -71,5 +74,5 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
         error_x_mm=float(error[0]), error_y_mm=float(error[1]), error_z_mm=float(error[2]), error_mm=combined,
         drift_roll_rad=float(drift[0]), drift_pitch_rad=float(drift[1]), drift_yaw_rad=float(drift[2]),
         peak_joint_speed_rad_s=float(np.max(np.abs(qd))), min_sigma=float(min(sigmas)) if sigmas else float("nan"),
-        cycles=len(tel),
+        cycles=len(tel), radius_est_mm=last.radius_m * 1000.0, radius_sigma_mm=last.radius_sigma_m * 1000.0,
     )

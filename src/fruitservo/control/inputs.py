@@ -51,6 +51,8 @@ class ObservationCheck:
     v_px: float
     r_px: float
     reason: str = ""
+    quality: float = 0.0        # the fit's quality in [0, 1] (0 when it gave none)
+    t_s: float = math.nan       # when the image was taken (NaN: unknown, take it as now)
 
     @property
     def ok(self) -> bool:
@@ -74,4 +76,7 @@ def check_observation(obs: object, width_px: int, height_px: int, f_px: float) -
         return ObservationCheck(nan, nan, nan, f"observation centre ({u:.4g}, {v:.4g}) px far outside the image")
     if not 0.0 < r < f_px:
         return ObservationCheck(nan, nan, nan, f"observation radius {r:.4g} px not in (0, f = {f_px:g}) px")
-    return ObservationCheck(u, v, r)
+    quality = real_number(getattr(obs, "quality", None))
+    t_image = real_number(getattr(obs, "t_s", None))
+    return ObservationCheck(u, v, r, "", 0.0 if quality is None else min(1.0, max(0.0, quality)),
+                            nan if t_image is None else t_image)

@@ -11,21 +11,24 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
-from fruitservo.control.ibvs import filtered_derivative, image_error, pd_camera_velocity
+from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
 from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
+from fruitservo.estimation.size import FruitSize, measure_size
 from fruitservo.geometry import Array, T_from_xyz_rpy
 from fruitservo.robot.arm import Arm
 
 NAN = math.nan
+POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an image was taken
 
 
 class Status(enum.StrEnum):
@@ -47,6 +50,7 @@ class FruitObservation:
     v_px: float
     r_px: float
     quality: float = 1.0
+    t_s: float = NAN  # when the image was taken, on the servo's clock (NaN: at the step's own stamp)
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +78,8 @@ class Telemetry:
     qd_rad_s: tuple[float, ...] = ()
     sigma_min: float = NAN
     lam: float = NAN
+    radius_m: float = NAN        # fruit radius in use (R-hat, or r_a when fixed)
+    radius_sigma_m: float = NAN  # its standard deviation (the prior's until measured)
 
 
 @dataclass(slots=True)
@@ -95,6 +101,9 @@ class _Supervision:
     z_best_m: float = math.inf
     stall_count: int = 0
     last_e_px: float = math.inf  # image error when the fruit was last seen
+    lateral_best_m: float = math.inf  # smallest lateral error since the depth arrived
+    depth_ok_count: int = 0  # cycles in a row with the depth within tolerance of z*
+    lateral_stall_count: int = 0
     status: Status = Status.RUNNING
     detail: str = ""
 
@@ -113,6 +122,8 @@ class Servo:
         """Forget everything: a new pick starts from rest."""
         d = self.cfg.depth
         self._laser = LaserDepthFilter(d.laser_sigma_m, d.process_sigma_m_s, d.gate_sigmas)
+        self._size = FruitSize(d.fruit_radius_m, d.radius_prior_sigma_m, d.radius_gate_sigmas)
+        self._poses: deque[tuple[float, Array]] = deque(maxlen=POSE_HISTORY)
         self._memory = _ErrorMemory()
         self._sup = _Supervision()
         self._qd = np.zeros(self.arm.n_joints)
@@ -124,6 +135,16 @@ class Servo:
     def status(self) -> Status:
         """Current status (RUNNING until the run ends)."""
         return self._sup.status
+
+    @property
+    def fruit_radius_m(self) -> float:
+        """The radius the laws use: the online estimate R-hat, or r_a with ``depth.radius_mode = "fixed"``."""
+        return self._size.radius_m if self.cfg.depth.radius_mode == "estimate" else self.cfg.depth.fruit_radius_m
+
+    @property
+    def fruit_radius_sigma_m(self) -> float:
+        """Standard deviation of ``fruit_radius_m`` (0 when fixed)."""
+        return self._size.sigma_m if self.cfg.depth.radius_mode == "estimate" else 0.0
 
     @property
     def last_command(self) -> Array:
@@ -152,6 +173,7 @@ class Servo:
 
         T_base_ee, J = self.arm.kinematics(q, self.T_ee_cam[:3, 3])
         T_base_cam = T_base_ee @ self.T_ee_cam
+        self._poses.append((t_s, T_base_cam))
         prev = self._T_base_cam_prev
         motion_cam = np.zeros(3) if prev is None else prev[:3, :3].T @ (T_base_cam[:3, 3] - prev[:3, 3])
         self._T_base_cam_prev = T_base_cam
@@ -188,7 +210,7 @@ class Servo:
         cam = self.cfg.camera
         return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None and z > 0.0
                 and self._fruit_xy_cam_m is not None
-                and cam.f_px * self.cfg.depth.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
+                and cam.f_px * self.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
     def _servo(
         self, obs: ObservationCheck | None, laser_range_m: object, t_s: float, T_base_cam: Array, J: Array
@@ -203,8 +225,11 @@ class Servo:
             r_px = z_radius = NAN
         else:
             du, dv, r_px = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px, obs.r_px
-            z_radius = radius_depth(obs.r_px, cam.f_px, dep.fruit_radius_m)
         e = image_error(du, dv)
+        if obs is not None:
+            if dep.radius_mode == "estimate":
+                self._measure_size(obs, du, dv, e, laser_range_m, T_base_cam)
+            z_radius = radius_depth(obs.r_px, cam.f_px, self.fruit_radius_m)
 
         z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius, t_s)
         # The arm executes each command one period late: the command already sent will still carry
@@ -237,13 +262,17 @@ class Servo:
                 return self._brake(t_s, Status.SENSOR_FAULT, f"no laser depth for {dep.laser_timeout_s:g} s while approaching", record)
         else:
             self._sup.t_laser_missing_since_s = NAN
-        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing)
+        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing, e)
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
-        v_cam = pd_camera_velocity(error, rate, plan.z_m, plan.v_z_m_s, cam.f_px, ctl.kp, ctl.kd, du, dv)
+        kp = ctl.kp
+        if ctl.lateral_finish == "converge":
+            g = finishing_gain(plan.v_z_m_s, plan.z_m, ctl.z_star_m, ctl.finish_gain_max_s)
+            kp = (max(kp[0], g), max(kp[1], g), kp[2])
+        v_cam = pd_camera_velocity(error, rate, plan.z_m, plan.v_z_m_s, cam.f_px, kp, ctl.kd, du, dv)
         detail = "" if obs is not None else "fruit fills the image: laser depth, dead-reckoned lateral place"
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
@@ -253,8 +282,45 @@ class Servo:
         self._qd = qd
         return qd.copy(), Telemetry(
             t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
-            sigma_min=sol.sigma_min, lam=sol.lam, **record,
+            sigma_min=sol.sigma_min, lam=sol.lam, radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m,
+            **record,
         )
+
+    def _measure_size(self, obs: ObservationCheck, du: float, dv: float, e: float, laser_range_m: object,
+                      T_base_cam: Array) -> None:
+        """One radius measurement from the image radius and the laser, when both see the whole fruit:
+        the spot on it (e <= delta_n), a good fit of an outline inside the image, a valid range.
+        The range is taken back to when the image was taken (the camera's own advance since)."""
+        cam, dep = self.cfg.camera, self.cfg.depth
+        range_m = real_number(laser_range_m)
+        if range_m is None or not dep.laser_min_m <= range_m <= dep.laser_max_m or e > self.cfg.control.delta_n_px:
+            return
+        outline_px = obs.r_px / math.sqrt(max(1e-9, 1.0 - (obs.r_px / cam.f_px) ** 2))
+        inside = (outline_px <= obs.u_px <= cam.width_px - 1 - outline_px
+                  and outline_px <= obs.v_px <= cam.height_px - 1 - outline_px)
+        if obs.quality < dep.radius_min_quality or not inside:
+            return
+        m = measure_size(obs.r_px, range_m + self._advance_since(obs.t_s, T_base_cam), du, dv, cam.f_px,
+                         dep.laser_offset_m, dep.radius_sigma_px, dep.laser_sigma_m)
+        before = self._size.radius_m
+        if m is None or not self._size.update(m):
+            return
+        belief = self._laser.belief
+        if belief is not None:  # the filtered centre depth was converted with the old radius
+            ox, oy = dep.laser_offset_m
+            rho_sq = (du * belief.z_m / cam.f_px - ox) ** 2 + (dv * belief.z_m / cam.f_px - oy) ** 2
+            after = self._size.radius_m
+            if rho_sq < min(before, after) ** 2:
+                self._laser.shift(math.sqrt(after * after - rho_sq) - math.sqrt(before * before - rho_sq))
+
+    def _advance_since(self, t_image_s: float, T_base_cam: Array) -> float:
+        """How far the camera has moved along its optical axis since ``t_image_s``, m (0 if not known)."""
+        if math.isnan(t_image_s):
+            return 0.0
+        for t, T in reversed(self._poses):
+            if t <= t_image_s + 1e-9:
+                return float((T_base_cam[:3, :3].T @ (T_base_cam[:3, 3] - T[:3, 3]))[2])
+        return 0.0
 
     def _fold_in_laser(
         self, range_m: object, du: float, dv: float, e: float, z_radius: float, t_s: float
@@ -272,24 +338,39 @@ class Servo:
             return NAN, Refusal.OFF_FRUIT
         z_guess = self._laser.depth_m(t_s, dep.laser_timeout_s)
         z_guess = z_radius if z_guess is None else z_guess
-        z = laser_centre_depth(range_m, du, dv, z_guess, cam.f_px, dep.laser_offset_m, dep.fruit_radius_m)
+        z = laser_centre_depth(range_m, du, dv, z_guess, cam.f_px, dep.laser_offset_m, self.fruit_radius_m)
         if z is None:
             return NAN, Refusal.OFF_FRUIT
         return z, self._laser.update(z, t_s)
 
-    def _arrival(self, stage: Stage, z_m: float, laser_missing: bool) -> str:
-        """The stop rule of SPEC section 11: within tolerance of z*, or depth no longer falling near it."""
+    def _arrival(self, stage: Stage, z_m: float, laser_missing: bool, e_px: float) -> str:
+        """The stop rule: depth within tolerance of z*, or no longer falling near it; with the converging
+        finish also the lateral error (e z / f) under its tolerance, or no longer falling."""
         ctl, sup = self.cfg.control, self._sup
         if stage is not Stage.APPROACH or laser_missing:
             return ""
-        if z_m <= ctl.z_star_m + ctl.stop_tolerance_m:
-            return f"depth within {ctl.stop_tolerance_m * 1000:g} mm of z*"
-        if z_m < sup.z_best_m - ctl.stall_epsilon_m:
-            sup.z_best_m, sup.stall_count = z_m, 0
+        sup.depth_ok_count = sup.depth_ok_count + 1 if z_m <= ctl.z_star_m + ctl.stop_tolerance_m else 0
+        if sup.depth_ok_count >= ctl.settle_cycles:
+            depth = f"depth within {ctl.stop_tolerance_m * 1000:g} mm of z*"
         else:
-            sup.stall_count += 1
-        if sup.stall_count >= ctl.stall_cycles and z_m <= ctl.z_star_m + ctl.stall_window_m:
-            return f"depth stopped falling for {ctl.stall_cycles} cycles"
+            if z_m < sup.z_best_m - ctl.stall_epsilon_m:
+                sup.z_best_m, sup.stall_count = z_m, 0
+            else:
+                sup.stall_count += 1
+            if not (sup.stall_count >= ctl.stall_cycles and z_m <= ctl.z_star_m + ctl.stall_window_m):
+                return ""
+            depth = f"depth stopped falling for {ctl.stall_cycles} cycles"
+        if ctl.lateral_finish == "paper":
+            return depth
+        lateral_m = e_px * z_m / self.cfg.camera.f_px
+        if lateral_m <= ctl.lateral_tolerance_m:
+            return f"{depth}, lateral error {lateral_m * 1000:.2f} mm"
+        if lateral_m < sup.lateral_best_m - ctl.stall_epsilon_m:
+            sup.lateral_best_m, sup.lateral_stall_count = lateral_m, 0
+        else:
+            sup.lateral_stall_count += 1
+        if sup.lateral_stall_count >= ctl.stall_cycles:
+            return f"{depth}; lateral error stopped falling at {lateral_m * 1000:.2f} mm"
         return ""
 
     def _error_rate(self, error: Array, t_s: float) -> Array:
@@ -315,4 +396,5 @@ class Servo:
         if self._sup.status is not Status.RUNNING:  # the first reason to stop is the one reported
             status, detail = self._sup.status, self._sup.detail
         self._qd = decelerate(self._qd, self.cfg.limits.joint_accel_rad_s2, self.cfg.control.period_s)
-        return self._qd.copy(), Telemetry(t_s, status, detail, qd_rad_s=tuple(self._qd), **(record or {}))
+        return self._qd.copy(), Telemetry(t_s, status, detail, qd_rad_s=tuple(self._qd), radius_m=self.fruit_radius_m,
+                                          radius_sigma_m=self.fruit_radius_sigma_m, **(record or {}))

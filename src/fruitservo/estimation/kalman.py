@@ -69,6 +69,11 @@ class LaserDepthFilter:
         if self.belief is not None:
             self.belief = predict(self.belief, camera_advance_m, dt_s, self.process_sigma_m_s)
 
+    def shift(self, dz_m: float) -> None:
+        """Move the belief by ``dz_m`` without changing its variance (the depth's reference moved)."""
+        if self.belief is not None:
+            self.belief = DepthBelief(self.belief.z_m + dz_m, self.belief.var_m2)
+
     def update(self, z_measured_m: float, t_s: float) -> Refusal:
         """Fold in one laser-derived centre depth (m) taken at ``t_s``; returns why it was refused, if it was."""
         if not math.isfinite(z_measured_m):

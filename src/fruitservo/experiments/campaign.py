@@ -38,7 +38,7 @@ ENGINES = ("point", "mujoco")
 RESULT_COLUMNS = (
     "status", "detail", "success", "motion_time_s", "alignment_time_s", "approach_time_s",
     "error_x_mm", "error_y_mm", "error_z_mm", "error_mm", "drift_roll_rad", "drift_pitch_rad", "drift_yaw_rad",
-    "peak_joint_speed_rad_s", "min_sigma", "cycles",
+    "peak_joint_speed_rad_s", "min_sigma", "cycles", "radius_est_mm", "radius_sigma_mm",
 )
 CHECK_COLUMN = "row_crc32"  # last column: CRC-32 of the row's other cells as written
 
@@ -359,6 +359,10 @@ def summarize_table(rows: list[dict]) -> dict:
     out["error_mm"] = {"mean": float(e.mean()), "median": float(np.median(e)), "max": float(e.max()),
                        "variance": float(e.var()), "p95": float(np.percentile(e, 95))}
     out["share_under_4mm"] = float(np.mean(e < 4.0))
+    if rows and "fruit_radius_m" in rows[0]:
+        radius_error = column("radius_est_mm") - column("fruit_radius_m") * 1000.0
+        out["radius_error_mm"] = {"mean": float(radius_error.mean()), "median_abs": float(np.median(np.abs(radius_error))),
+                                  "max_abs": float(np.abs(radius_error).max())}
     out["motion_time_s"] = {"mean": float(t.mean()), "median": float(np.median(t)), "p95": float(np.percentile(t, 95)),
                             "min": float(t.min()), "max": float(t.max())}
     return out

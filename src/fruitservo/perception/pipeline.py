@@ -31,7 +31,7 @@ class FruitPerception:
         self.last_fit = self.lock.update(fits, t_s)
         if self.last_fit is None:
             return None
-        return FruitObservation(self.last_fit.u_px, self.last_fit.v_px, self.last_fit.r_px, self.last_fit.quality)
+        return FruitObservation(self.last_fit.u_px, self.last_fit.v_px, self.last_fit.r_px, self.last_fit.quality, t_s)
 
 
 def _overlaps(box: Box, region: tuple[float, float, float]) -> bool:

@@ -20,6 +20,7 @@ class SensorFrame:
     q_rad: Array
     fruit_cam_m: Array  # ground truth: target fruit centre in the camera frame, m
     image: Array | None = None  # ... engines that render give an RGB frame instead
+    image_t_s: float = float("nan")  # when that frame was taken (NaN: at t_s)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

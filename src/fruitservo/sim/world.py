@@ -84,13 +84,13 @@ class MujocoSim:
 
     def sense(self) -> SensorFrame:
         """Joint angles and laser now; the camera frame rendered one period ago (its latency)."""
-        image = None
+        image, image_t = None, float("nan")
         if self._renderer is not None:
-            _, image = self._frame
+            image_t, image = self._frame
             self._frame = (self.t_s, self.render())
         q = self.data.qpos[self._qadr].copy()
         fruit_cam = transform_point(invert_T(self.T_world_cam()), self.fruit_world_m())
-        return SensorFrame(self.t_s, None, self._laser_reading(), q, fruit_cam, image)
+        return SensorFrame(self.t_s, None, self._laser_reading(), q, fruit_cam, image, image_t)
 
     def _laser_reading(self) -> float | None:
         distance = float(self.data.sensordata[self._laser_id])  # -1: the ray hit nothing
