@@ -14,7 +14,7 @@ from fruitservo.config import METHODS, ConfigError, FruitservoConfig, describe, 
 
 
 # the names of sim.scenarios.SIM_SCENARIOS, kept here so that the CLI starts without Pinocchio
-SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard")
+SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard", "wide")
 
 
 def _config_with_method(path: str | None, method: str | None, detector: str | None = None) -> FruitservoConfig:

@@ -29,6 +29,10 @@ from fruitservo.robot.arm import Arm
 
 NAN = math.nan
 POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an image was taken
+BEAM_INSIDE = 0.7  # a radius measurement wants the laser spot within this share of the radius from the centre
+HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
+HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
+HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 
 
 class Status(enum.StrEnum):
@@ -103,6 +107,7 @@ class _Supervision:
     last_e_px: float = math.inf  # image error when the fruit was last seen
     lateral_best_m: float = math.inf  # smallest lateral error since the depth arrived
     depth_ok_count: int = 0  # cycles in a row with the depth within tolerance of z*
+    t_hold_since_s: float = NAN  # when the approach first waited for the radius to be measured
     lateral_stall_count: int = 0
     status: Status = Status.RUNNING
     detail: str = ""
@@ -228,7 +233,7 @@ class Servo:
         e = image_error(du, dv)
         if obs is not None:
             if dep.radius_mode == "estimate":
-                self._measure_size(obs, du, dv, e, laser_range_m, T_base_cam)
+                self._measure_size(obs, du, dv, laser_range_m, T_base_cam)
             z_radius = radius_depth(obs.r_px, cam.f_px, self.fruit_radius_m)
 
         z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius, t_s)
@@ -266,13 +271,14 @@ class Servo:
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
+        v_z = self._hold_for_size(plan.v_z_m_s, plan.z_m, t_s)
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         kp = ctl.kp
         if ctl.lateral_finish == "converge":
-            g = finishing_gain(plan.v_z_m_s, plan.z_m, ctl.z_star_m, ctl.finish_gain_max_s)
+            g = finishing_gain(v_z, plan.z_m, ctl.z_star_m, ctl.finish_gain_max_s)
             kp = (max(kp[0], g), max(kp[1], g), kp[2])
-        v_cam = pd_camera_velocity(error, rate, plan.z_m, plan.v_z_m_s, cam.f_px, kp, ctl.kd, du, dv)
+        v_cam = pd_camera_velocity(error, rate, plan.z_m, v_z, cam.f_px, kp, ctl.kd, du, dv)
         detail = "" if obs is not None else "fruit fills the image: laser depth, dead-reckoned lateral place"
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
@@ -286,14 +292,38 @@ class Servo:
             **record,
         )
 
-    def _measure_size(self, obs: ObservationCheck, du: float, dv: float, e: float, laser_range_m: object,
-                      T_base_cam: Array) -> None:
+    def _hold_for_size(self, v_z_m_s: float, z_m: float, t_s: float) -> float:
+        """The approach speed, held back while the radius is still unmeasured and the camera has come as
+        close as it can while the whole fruit (of a large prior radius, r_a + 2 sigma) fits the image:
+        closer, the outline is cut and the radius cannot be measured before the end. After
+        ``radius_hold_s`` at the hold depth, or with a fixed radius, the speed is left alone."""
+        cam, dep = self.cfg.camera, self.cfg.depth
+        if dep.radius_mode != "estimate" or self._size.samples > 0:
+            return v_z_m_s
+        large = dep.fruit_radius_m + 2.0 * dep.radius_prior_sigma_m
+        fits_px = 0.5 * min(cam.width_px, cam.height_px) - HOLD_EDGE_PX
+        z_hold = large * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
+        if z_m > z_hold + HOLD_BAND_M:
+            return v_z_m_s
+        if math.isnan(self._sup.t_hold_since_s):
+            self._sup.t_hold_since_s = t_s
+        if t_s - self._sup.t_hold_since_s > dep.radius_hold_s:
+            return v_z_m_s
+        return min(v_z_m_s, HOLD_GAIN_S * max(0.0, z_m - z_hold))
+
+    def _measure_size(self, obs: ObservationCheck, du: float, dv: float, laser_range_m: object, T_base_cam: Array) -> None:
         """One radius measurement from the image radius and the laser, when both see the whole fruit:
-        the spot on it (e <= delta_n), a good fit of an outline inside the image, a valid range.
-        The range is taken back to when the image was taken (the camera's own advance since)."""
+        the spot well inside its outline (by the radius depth, the beam within BEAM_INSIDE of the radius
+        from the centre), a good fit of an outline inside the image, a valid range. The range is taken
+        back to when the image was taken (the camera's own advance since)."""
         cam, dep = self.cfg.camera, self.cfg.depth
         range_m = real_number(laser_range_m)
-        if range_m is None or not dep.laser_min_m <= range_m <= dep.laser_max_m or e > self.cfg.control.delta_n_px:
+        if range_m is None or not dep.laser_min_m <= range_m <= dep.laser_max_m:
+            return
+        radius = self.fruit_radius_m
+        z_guess = cam.f_px * radius / obs.r_px
+        ox, oy = dep.laser_offset_m
+        if (du * z_guess / cam.f_px - ox) ** 2 + (dv * z_guess / cam.f_px - oy) ** 2 > (BEAM_INSIDE * radius) ** 2:
             return
         outline_px = obs.r_px / math.sqrt(max(1e-9, 1.0 - (obs.r_px / cam.f_px) ** 2))
         inside = (outline_px <= obs.u_px <= cam.width_px - 1 - outline_px
@@ -301,7 +331,7 @@ class Servo:
         if obs.quality < dep.radius_min_quality or not inside:
             return
         m = measure_size(obs.r_px, range_m + self._advance_since(obs.t_s, T_base_cam), du, dv, cam.f_px,
-                         dep.laser_offset_m, dep.radius_sigma_px, dep.laser_sigma_m)
+                         dep.laser_offset_m, dep.radius_sigma_px, dep.laser_sigma_m, BEAM_INSIDE)
         before = self._size.radius_m
         if m is None or not self._size.update(m):
             return

@@ -59,15 +59,23 @@ def sphere_from_radius_and_range(
 
 def measure_size(
     r_px: float, range_m: float, du_px: float, dv_px: float, f_px: float, laser_offset_m: tuple[float, float],
-    r_sigma_px: float, range_sigma_m: float,
+    r_sigma_px: float, range_sigma_m: float, beam_inside: float = 0.7,
 ) -> SizeMeasurement | None:
     """One measurement of the fruit's radius, its standard deviation propagated from the image radius's
-    and the range's (central differences of ``sphere_from_radius_and_range``)."""
+    and the range's (central differences of ``sphere_from_radius_and_range``).
+
+    ``None`` unless the solved sphere is plausible and has the beam within ``beam_inside`` of its
+    radius from the centre: near the outline the range changes steeply with the beam's place, and
+    a small error in the centre becomes a large one in R.
+    """
     solved = sphere_from_radius_and_range(r_px, range_m, du_px, dv_px, f_px, laser_offset_m)
     if solved is None:
         return None
     radius, z = solved
     if not PLAUSIBLE_RADIUS_M[0] <= radius <= PLAUSIBLE_RADIUS_M[1]:
+        return None
+    rho = math.hypot(du_px * z / f_px - laser_offset_m[0], dv_px * z / f_px - laser_offset_m[1])
+    if rho > beam_inside * radius:
         return None
     variance = 0.0
     for dr, dd in ((r_sigma_px, 0.0), (0.0, range_sigma_m)):

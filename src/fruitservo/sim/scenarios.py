@@ -33,10 +33,72 @@ PAPER_FRUIT_IN_CAM_M = (0.050, -0.037, 0.340)
 SINGULAR_START_Q_DEG = (-8.21, 78.16, -113.88, 35.71, 39.48, 29.87)
 SINGULAR_FRUIT_IN_CAM_M = (0.050, 0.0003, 0.360)
 
-SIM_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard")
-POINT_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed")  # orchard needs images
+SIM_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard", "wide")
+POINT_SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "wide")  # orchard needs images
 SIM_LASER = LaserNoise(sigma_m=0.0005, dropout=0.02, max_range_m=1.0)  # an RS485 laser of the bench's class
 FRUIT_JITTER_M = (0.008, 0.008, 0.015)  # spread of the fruit's place in the start camera frame when randomised
+
+
+# --- the wide scenario: picks drawn over the arm's useful workspace --------------------------------
+# Start poses: joints drawn around the paper's start (degrees either way, per joint), kept when the
+# camera looks at a canopy (its axis within WIDE_ELEVATION_DEG of horizontal, WIDE_MIN_HEIGHT_M up),
+# away from singular regions and joint limits.
+WIDE_JOINT_SPREAD_DEG = (60.0, 30.0, 30.0, 40.0, 30.0, 90.0)
+WIDE_ELEVATION_DEG = 35.0
+WIDE_MIN_HEIGHT_M = 0.10
+WIDE_MIN_SIGMA = 0.3        # smallest singular value of the camera Jacobian, mm units
+WIDE_MIN_MARGIN_RAD = 0.3
+# The fruit: depth uniform over 200-550 mm (where the detector finds apples, out to the reach of a
+# picking arm's camera); radius normal around 42 mm, sd 5 mm, within 30-55 mm (apples of 60-110 mm
+# diameter, the spread of dessert varieties from small Gala to large Honeycrisp); its outline
+# anywhere in the image with WIDE_EDGE_PX to spare.
+WIDE_DEPTH_M = (0.20, 0.55)
+WIDE_RADIUS_M = (0.042, 0.005, 0.030, 0.055)  # mean, sd, lowest, highest
+WIDE_EDGE_PX = 5.0
+
+
+def _wide_start(arm: Arm, cfg: FruitservoConfig, rng: np.random.Generator) -> Array:
+    """A start pose of the wide scenario (rejection sampling with the trial's generator)."""
+    from fruitservo.control.dls import camera_sigma_min
+
+    centre = np.deg2rad(PAPER_START_Q_DEG)
+    spread = np.deg2rad(WIDE_JOINT_SPREAD_DEG)
+    lim = arm.limits
+    for _ in range(10_000):
+        q = centre + rng.uniform(-1.0, 1.0, arm.n_joints) * spread
+        if min(np.min(q - lim.q_min_rad), np.min(lim.q_max_rad - q)) < WIDE_MIN_MARGIN_RAD:
+            continue
+        T = T_world_cam_at(arm, cfg, q)
+        if abs(np.degrees(np.arcsin(T[2, 2]))) > WIDE_ELEVATION_DEG or T[2, 3] < WIDE_MIN_HEIGHT_M:
+            continue
+        if camera_sigma_min(arm, cfg, q) >= WIDE_MIN_SIGMA:
+            return q
+    raise RuntimeError("no wide start pose found in 10,000 draws: is the arm's model a usual 6-DOF arm?")
+
+
+def _wide_fruit(cfg: FruitservoConfig, rng: np.random.Generator) -> tuple[Array, float, dict]:
+    """(fruit centre in the start camera frame, radius, draws) of the wide scenario."""
+    cam = cfg.camera
+    mean, sd, lo, hi = WIDE_RADIUS_M
+    radius = float(np.clip(rng.normal(mean, sd), lo, hi))
+    depth = float(rng.uniform(*WIDE_DEPTH_M))
+    outline_px = cam.f_px * radius / np.sqrt(depth * depth - radius * radius) + WIDE_EDGE_PX
+    u = float(rng.uniform(outline_px, cam.width_px - 1 - outline_px))
+    v = float(rng.uniform(outline_px, cam.height_px - 1 - outline_px))
+    centre = np.array([(u - cam.u0_px) * depth / cam.f_px, (v - cam.v0_px) * depth / cam.f_px, depth])
+    return centre, radius, {"fruit_radius_m": radius, "fruit_depth_m": depth, "fruit_u_px": u, "fruit_v_px": v}
+
+
+def _pick(name: str, valid: tuple[str, ...], arm: Arm, cfg: FruitservoConfig, rng: np.random.Generator,
+          randomize: bool) -> tuple[Array, Array, float, dict]:
+    """(start pose, fruit centre in the start camera frame, fruit radius, draws) of a named scenario;
+    ``wide`` draws every pick, whatever ``randomize`` says."""
+    if name == "wide":
+        q0 = _wide_start(arm, cfg, rng)
+        fruit_cam, radius, draws = _wide_fruit(cfg, rng)
+        return q0, fruit_cam, radius, draws | {f"q0_{k + 1}_rad": float(x) for k, x in enumerate(q0)}
+    q0, fruit_cam = _start(name, valid)
+    return (q0, *_draw_fruit(cfg, fruit_cam, rng, randomize))
 
 
 def _start(name: str, valid: tuple[str, ...]) -> tuple[Array, Array]:
@@ -113,9 +175,9 @@ def point_scenario(
 ) -> Scenario:
     """A named point-engine scenario. Without ``randomize`` the fruit has radius r_a (or
     ``fruit_radius_m``) at its nominal place and the sensors are ideal (or ``noise``)."""
-    q0, fruit_cam = _start(name, POINT_SCENARIOS)
     rng = np.random.default_rng([seed, 0])
-    fruit_cam, radius, draws = _draw_fruit(cfg, fruit_cam, rng, randomize)
+    q0, fruit_cam, radius, draws = _pick(name, POINT_SCENARIOS, arm, cfg, rng, randomize)
+    randomize = randomize or name == "wide"
     if not randomize:
         radius, draws = cfg.depth.fruit_radius_m if fruit_radius_m is None else fruit_radius_m, {}
     if randomize and noise is None:
@@ -164,9 +226,8 @@ class SimScenario:
 def sim_scenario(name: str, arm: Arm, cfg: FruitservoConfig, seed: int = 0, *, randomize: bool = False) -> SimScenario:
     """A named MuJoCo scenario. The seed always draws the orchard (fruit radius, colours, leaves,
     light, pushes); ``randomize`` also moves the fruit around its nominal place."""
-    q0, fruit_cam = _start(name, SIM_SCENARIOS)
     rng = np.random.default_rng([seed, 0])
-    fruit_cam, radius, draws = _draw_fruit(cfg, fruit_cam, rng, randomize)
+    q0, fruit_cam, radius, draws = _pick(name, SIM_SCENARIOS, arm, cfg, rng, randomize)
     T_world_cam = T_world_cam_at(arm, cfg, q0)
     orchard = name == "orchard"
     layout = tree_layout(T_world_cam, transform_point(T_world_cam, fruit_cam), radius, rng,
