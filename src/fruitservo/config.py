@@ -230,6 +230,25 @@ class LimitParams(_Validated):
     joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
     lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
     max_duration_s: float = _p(15.0, POSITIVE, "a servo run longer than this times out, s")
+    reach_check: bool = _p(True, None, "decide before moving whether the goal can be reached (else: unreachable)")
+    reach_min_sigma: float = _p(0.05, NON_NEGATIVE, "a goal pose whose smallest singular value (Jacobian units) is "
+                                "below this is at the edge of the reach: unreachable")
+    fixed_drift_rad: float = _p(0.05, NON_NEGATIVE, "orientation drift a goal may need when the null space is off, rad")
+    reach_margin_rad: float = _p(0.15, NON_NEGATIVE, "a reachable goal keeps every joint this far inside its limits "
+                                 "(room to arrive at speed and brake), rad")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class NullSpaceParams(_Validated):
+    """The secondary task in the features' null space: joint-limit avoidance with a bounded orientation drift."""
+
+    _section: ClassVar[str] = "null_space"
+
+    enabled: bool = _p(True, None, "use the freedom [du, dv, z] leaves to keep the joints off their limits")
+    band_rad: float = _p(1.2, POSITIVE, "a joint this close to a limit is pushed away, rad")
+    gain_s: float = _p(5.0, POSITIVE, "gain of the push (and of the pull back on drift), 1/s")
+    max_drift_rad: float = _p(0.5, NON_NEGATIVE, "orientation drift from the start allowed before the pull back, rad")
+    goal_gain_s: float = _p(1.0, NON_NEGATIVE, "pull of the redundancy towards the goal pose the reachability check found, 1/s")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -287,6 +306,7 @@ class FruitservoConfig:
     depth: DepthParams = field(default_factory=DepthParams)
     singularity: SingularityParams = field(default_factory=SingularityParams)
     limits: LimitParams = field(default_factory=LimitParams)
+    null_space: NullSpaceParams = field(default_factory=NullSpaceParams)
     hand_eye: HandEyeParams = field(default_factory=HandEyeParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
 
@@ -314,7 +334,8 @@ class FruitservoConfig:
 # The paper's method exactly: eq. 7 and the laser conversion with the fixed mean radius r_a, eq. 4's
 # gains to the end and the stop rule on depth alone. The defaults add the online radius estimate
 # and the converging lateral finish.
-PAPER_METHOD = {"depth": {"radius_mode": "fixed"}, "control": {"lateral_finish": "paper", "settle_cycles": 1}}
+PAPER_METHOD = {"depth": {"radius_mode": "fixed"}, "control": {"lateral_finish": "paper", "settle_cycles": 1},
+                "null_space": {"enabled": False}, "limits": {"reach_check": False}}
 
 
 def paper_method(cfg: FruitservoConfig) -> FruitservoConfig:

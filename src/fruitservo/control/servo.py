@@ -20,12 +20,14 @@ from fruitservo.config import FruitservoConfig
 from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
 from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
+from fruitservo.control.nullspace import feature_jacobian, orientation_drift, secondary_joint_velocity
 from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
 from fruitservo.estimation.size import FruitSize, measure_size
 from fruitservo.geometry import Array, T_from_xyz_rpy
 from fruitservo.robot.arm import Arm
+from fruitservo.robot.reach import Reach, goal_pose
 
 NAN = math.nan
 POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an image was taken
@@ -44,6 +46,7 @@ class Status(enum.StrEnum):
     SENSOR_FAULT = "sensor fault"
     LIMIT = "limit"
     TIMEOUT = "timeout"
+    UNREACHABLE = "unreachable"  # decided before moving: no allowed pose puts the camera at the goal
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,6 +137,8 @@ class Servo:
         self._qd = np.zeros(self.arm.n_joints)
         self._t_prev_s = NAN
         self._T_base_cam_prev: Array | None = None
+        self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
+        self._reach: Reach | None = None  # the reachability decision, taken at the first sighting
         self._fruit_xy_cam_m: Array | None = None  # fruit centre's lateral place, dead-reckoned between sightings
 
     @property
@@ -179,6 +184,8 @@ class Servo:
         T_base_ee, J = self.arm.kinematics(q, self.T_ee_cam[:3, 3])
         T_base_cam = T_base_ee @ self.T_ee_cam
         self._poses.append((t_s, T_base_cam))
+        if self._R_start is None:
+            self._R_start = T_base_cam[:3, :3].copy()
         prev = self._T_base_cam_prev
         motion_cam = np.zeros(3) if prev is None else prev[:3, :3].T @ (T_base_cam[:3, 3] - prev[:3, 3])
         self._T_base_cam_prev = T_base_cam
@@ -197,9 +204,33 @@ class Servo:
         seen = None if observation is None else check_observation(observation, cam.width_px, cam.height_px, cam.f_px)
         if seen is None or not seen.ok:
             if self._fills_image(t_s):
-                return self._servo(None, laser_range_m, t_s, T_base_cam, J)
+                return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
             return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
-        return self._servo(seen, laser_range_m, t_s, T_base_cam, J)
+        if self._reach is None and self.cfg.limits.reach_check:
+            self._reach = self._decide_reach(seen, q, T_base_cam)
+            if not self._reach.reachable:
+                return self._brake(t_s, Status.UNREACHABLE, self._reach.reason)
+        return self._servo(seen, laser_range_m, t_s, q, T_base_cam, J)
+
+    def _decide_reach(self, seen: ObservationCheck, q: Array, T_base_cam: Array) -> Reach:
+        """Whether any allowed pose puts the camera at the goal, for the fruit where its first sighting
+        puts it: at the depth of eq. 7 with r_a, and if not there, with r_a -+ 2 sigma (the fruit may be
+        smaller or larger). Unreachable only when none is."""
+        cam, dep, lim, ns = self.cfg.camera, self.cfg.depth, self.cfg.limits, self.cfg.null_space
+        max_drift = ns.max_drift_rad if ns.enabled else lim.fixed_drift_rad
+        first: Reach | None = None
+        for radius in (dep.fruit_radius_m, dep.fruit_radius_m - 2 * dep.radius_prior_sigma_m,
+                       dep.fruit_radius_m + 2 * dep.radius_prior_sigma_m):
+            z = radius_depth(seen.r_px, cam.f_px, radius)
+            fruit_cam = np.array([(seen.u_px - cam.u0_px) * z / cam.f_px, (seen.v_px - cam.v0_px) * z / cam.f_px, z])
+            fruit_base = T_base_cam[:3, :3] @ fruit_cam + T_base_cam[:3, 3]
+            reach = goal_pose(self.arm, self.T_ee_cam, q, fruit_base, self.cfg.control.z_star_m, lim.reach_margin_rad,
+                              max_drift, lim.reach_min_sigma, self.cfg.singularity.length_scale)
+            if reach.reachable:
+                return reach
+            first = first or reach
+        assert first is not None
+        return first
 
     def _not_seen(self, t_s: float, why: str) -> tuple[Array, Telemetry]:
         """No usable observation this cycle: slow down, and after ``lost_timeout_s`` stop for good."""
@@ -218,7 +249,7 @@ class Servo:
                 and cam.f_px * self.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
     def _servo(
-        self, obs: ObservationCheck | None, laser_range_m: object, t_s: float, T_base_cam: Array, J: Array
+        self, obs: ObservationCheck | None, laser_range_m: object, t_s: float, q: Array, T_base_cam: Array, J: Array
     ) -> tuple[Array, Telemetry]:
         """The law of one cycle. Without an observation (the fruit fills the image) the laser carries
         the last stretch, as in the paper, and the fruit's lateral place is dead-reckoned from the
@@ -282,7 +313,16 @@ class Servo:
         detail = "" if obs is not None else "fruit fills the image: laser depth, dead-reckoned lateral place"
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
-        qd = limit_joint_velocity(sol.qd_rad_s, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
+        qd_wanted = sol.qd_rad_s
+        ns = self.cfg.null_space
+        if ns.enabled and self._R_start is not None:
+            A = feature_jacobian(J, R_base_cam, du, dv, plan.z_m, cam.f_px)
+            lim = self.arm.limits
+            qd_wanted = qd_wanted + secondary_joint_velocity(
+                A, J, q, lim.q_min_rad, lim.q_max_rad, orientation_drift(self._R_start, R_base_cam),
+                ns.band_rad, ns.gain_s, ns.max_drift_rad, None if self._reach is None else self._reach.q_goal_rad,
+                ns.goal_gain_s)
+        qd = limit_joint_velocity(qd_wanted, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
         if not np.all(np.isfinite(qd)):
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
         self._qd = qd

@@ -1,0 +1,92 @@
+"""The freedom the task leaves: a secondary task in the null space of the image features (our addition).
+
+The features s = [du, dv, z] fix three of the arm's six degrees of freedom. Their rates follow the
+camera's full twist (v, w), in the camera frame, through the point-feature interaction matrix
+
+    du' = -f/z v_x + du/z v_z + (du dv / f) w_x - (f + du^2 / f) w_y + dv w_z
+    dv' = -f/z v_y + dv/z v_z + (f + dv^2 / f) w_x - (du dv / f) w_y - du w_z
+    a'  =  v_z + (dv z / f) w_x - (du z / f) w_y            (the approach rate, -dz/dt)
+
+and the twist follows the joints through the Jacobian, so A = L6 [R^T J_v; R^T J_w] maps joint
+speeds to feature rates. Anything in the null space of A, P = I - A^+ A, leaves every feature rate
+unchanged: it may rotate the camera about the line of sight or tilt it while it translates to keep
+the fruit where it is. As in ViSP's secondary joint-limit-avoidance task
+(``vpServo::secondaryTaskJointLimitAvoidance``), that freedom pushes the joints out of an
+activation band next to their limits; a second term pulls the orientation back once it has drifted
+further from the start than allowed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fruitservo.geometry import Array
+
+DRIFT_MARGIN_RAD = 0.01  # at the bound, turn back a little further than the bound itself
+
+
+def feature_interaction(du_px: float, dv_px: float, z_m: float, f_px: float) -> Array:
+    """3 x 6 interaction matrix of [du, dv, approach] for the camera twist [v; w] in the camera frame."""
+    return np.array([
+        [-f_px / z_m, 0.0, du_px / z_m, du_px * dv_px / f_px, -(f_px + du_px * du_px / f_px), dv_px],
+        [0.0, -f_px / z_m, dv_px / z_m, f_px + dv_px * dv_px / f_px, -du_px * dv_px / f_px, -du_px],
+        [0.0, 0.0, 1.0, dv_px * z_m / f_px, -du_px * z_m / f_px, 0.0],
+    ])
+
+
+def feature_jacobian(J_base: Array, R_base_cam: Array, du_px: float, dv_px: float, z_m: float, f_px: float) -> Array:
+    """A = L6 T: joint speeds to feature rates (``J_base`` 6 x n at the camera point, linear rows first)."""
+    twist = np.vstack([R_base_cam.T @ J_base[:3], R_base_cam.T @ J_base[3:]])
+    return feature_interaction(du_px, dv_px, z_m, f_px) @ twist
+
+
+def null_space_projector(A: Array, rank_tol: float = 1e-9) -> Array:
+    """P = I - A^+ A from the SVD (exact on the numerical null space, whatever damping the primary uses)."""
+    _, s, Vt = np.linalg.svd(A)
+    rank = int(np.sum(s > rank_tol * max(1.0, float(s[0]))))
+    V_range = Vt[:rank].T
+    return np.eye(A.shape[1]) - V_range @ V_range.T
+
+
+def joint_limit_gradient(q_rad: Array, q_min_rad: Array, q_max_rad: Array, band_rad: float) -> Array:
+    """How far each joint has entered the band next to its limits, rad (negative below, positive above, else 0)."""
+    low, high = q_min_rad + band_rad, q_max_rad - band_rad
+    return np.where(q_rad < low, q_rad - low, np.where(q_rad > high, q_rad - high, 0.0))
+
+
+def orientation_drift(R_start: Array, R_now: Array) -> Array:
+    """Rotation from the start orientation to the current one as an axis-angle vector in the base frame, rad."""
+    R = R_now @ R_start.T
+    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    if angle < 1e-9:
+        return np.zeros(3)
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2.0 * np.sin(angle))
+    return axis * angle
+
+
+def secondary_joint_velocity(
+    A: Array, J_base: Array, q_rad: Array, q_min_rad: Array, q_max_rad: Array, drift_rad: Array,
+    band_rad: float, gain_s: float, max_drift_rad: float, q_goal_rad: Array | None = None, goal_gain_s: float = 0.0,
+) -> Array:
+    """P z_limits, and at the drift bound P z_back instead, rad/s.
+
+    z_limits = -gain (limit gradient) - goal_gain (q - q_goal) pushes the joints out of their bands
+    and draws the redundancy towards a goal pose known to lie inside the limits (the one the
+    reachability check found), so the arm does not take a branch that runs into a limit on the
+    way. Once the orientation has
+    drifted ``max_drift_rad`` from the start, a push that would turn the camera further is dropped
+    and z_back = -gain J_w^T (drift beyond the bound) turns it back: the bound holds. Both act
+    only inside the features' null space.
+    """
+    P = null_space_projector(A)
+    z = -gain_s * joint_limit_gradient(q_rad, q_min_rad, q_max_rad, band_rad)
+    if q_goal_rad is not None:
+        z = z - goal_gain_s * (q_rad - q_goal_rad)
+    qd = P @ z
+    angle = float(np.linalg.norm(drift_rad))
+    if angle >= max_drift_rad and angle > 0.0:
+        if float((J_base[3:] @ qd) @ drift_rad) > 0.0:  # it would turn the camera further away
+            qd = np.zeros_like(qd)
+        qd = qd - gain_s * (P @ (J_base[3:].T @ (drift_rad * (angle - max_drift_rad + DRIFT_MARGIN_RAD) / angle)))
+    return qd

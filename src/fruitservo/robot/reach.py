@@ -1,0 +1,99 @@
+"""Can the arm reach the goal at all? Decided from the arm model before the pick moves.
+
+The goal is the camera with the fruit's centre on its optical axis at z* in front of it: three
+equations, p_cam(q) = (0, 0, z*) for the fruit's place in the camera frame, in six joints. A
+damped Gauss-Newton search solves them inside the joint limits (less a margin), using the
+equations' null space to stay as close to the start orientation as it can, from the start pose and
+a few seeded perturbations of it. A solution counts when the orientation drift stays within the
+servo's bound and the arm is not stretched into its workspace boundary (smallest singular value).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fruitservo.control.nullspace import null_space_projector, orientation_drift
+from fruitservo.geometry import Array, skew
+from fruitservo.robot.arm import Arm
+
+IK_ITERATIONS = 300
+IK_RESTARTS = 8            # seeded perturbations of the start pose tried after the start pose itself
+IK_RESTART_SPREAD_RAD = 0.6
+IK_TOLERANCE_M = 0.0005    # the fruit within this of its place in the camera frame
+IK_STEP_RAD = 0.3          # largest joint step of one iteration
+IK_ORIENTATION_GAIN = 0.2  # share of the drift the null-space step undoes per iteration
+IK_DAMPING_M2 = 1e-6       # damping of the least-squares step (m^2): bounded near singular poses
+
+
+@dataclass(frozen=True, slots=True)
+class Reach:
+    """The answer: reachable or not, why not, and the goal pose found (joint angles, rad)."""
+
+    reachable: bool
+    reason: str
+    q_goal_rad: Array | None = None
+    drift_rad: float = float("nan")
+
+
+def goal_pose(
+    arm: Arm, T_ee_cam: Array, q_start_rad: Array, fruit_base_m: Array, z_star_m: float, margin_rad: float,
+    max_drift_rad: float, min_sigma: float, length_scale: float,
+) -> Reach:
+    """Joint angles that put ``fruit_base_m`` at (0, 0, z*) in the camera frame, or why none does."""
+    lim = arm.limits
+    lo, hi = lim.q_min_rad + margin_rad, lim.q_max_rad - margin_rad
+    q0 = np.asarray(q_start_rad, dtype=float)
+    R_start = (arm.T_base_ee(q0) @ T_ee_cam)[:3, :3]
+    rng = np.random.default_rng(0)  # the same seeds for every call: the decision is repeatable
+    starts = [q0] + [np.clip(q0 + rng.uniform(-1, 1, q0.size) * IK_RESTART_SPREAD_RAD, lo, hi) for _ in range(IK_RESTARTS)]
+    best = Reach(False, "no joint angles inside the limits put the fruit on the optical axis at z*")
+    for start in starts:
+        q = _solve(arm, T_ee_cam, np.clip(start, lo, hi), fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad)
+        if q is None:
+            continue
+        T = arm.T_base_ee(q) @ T_ee_cam
+        drift = float(np.linalg.norm(orientation_drift(R_start, T[:3, :3])))
+        J = np.array(arm.jacobian_base(q, T_ee_cam[:3, 3]))
+        J[:3] *= length_scale
+        sigma = float(np.linalg.svd(J, compute_uv=False)[-1])
+        if drift > max_drift_rad:
+            best = Reach(False, f"the goal needs the camera turned {np.degrees(drift):.0f} deg from its start "
+                                f"(allowed {np.degrees(max_drift_rad):.0f})", q, drift)
+        elif sigma < min_sigma:
+            best = Reach(False, f"the goal is at the edge of the arm's reach (smallest singular value {sigma:.3f})", q, drift)
+        else:
+            return Reach(True, "", q, drift)
+    return best
+
+
+def _solve(arm: Arm, T_ee_cam: Array, q: Array, fruit_base_m: Array, z_star_m: float, lo: Array, hi: Array,
+           R_start: Array, max_drift_rad: float) -> Array | None:
+    """Damped Gauss-Newton on the three feature equations while the null space turns the camera back
+    towards ``R_start``: the first solution within ``max_drift_rad``, else the least-turned one found."""
+    target = np.array([0.0, 0.0, z_star_m])
+    best, best_drift = None, np.inf
+    for _ in range(IK_ITERATIONS):
+        T_ee, J = arm.kinematics(q, T_ee_cam[:3, 3])
+        T = T_ee @ T_ee_cam
+        R, p = T[:3, :3], T[:3, 3]
+        fruit_cam = R.T @ (fruit_base_m - p)
+        residual = fruit_cam - target
+        drift = orientation_drift(R_start, R)
+        if np.linalg.norm(residual) < IK_TOLERANCE_M:
+            angle = float(np.linalg.norm(drift))
+            if angle <= max_drift_rad:
+                return q
+            if angle < best_drift - 1e-4:
+                best, best_drift = q, angle
+            elif best is not None:
+                return best  # converged and turning back no further
+        A = skew(fruit_cam) @ R.T @ J[3:] - R.T @ J[:3]  # d(fruit_cam)/dq
+        step = A.T @ np.linalg.solve(A @ A.T + IK_DAMPING_M2 * np.eye(3), -residual)
+        step = step - IK_ORIENTATION_GAIN * (null_space_projector(A) @ (J[3:].T @ drift))
+        largest = float(np.max(np.abs(step)))
+        if largest > IK_STEP_RAD:
+            step *= IK_STEP_RAD / largest
+        q = np.clip(q + step, lo, hi)
+    return best
