@@ -234,6 +234,8 @@ class LimitParams(_Validated):
     reach_min_sigma: float = _p(0.05, NON_NEGATIVE, "a goal pose whose smallest singular value (Jacobian units) is "
                                 "below this is at the edge of the reach: unreachable")
     fixed_drift_rad: float = _p(0.05, NON_NEGATIVE, "orientation drift a goal may need when the null space is off, rad")
+    reach_drift_rad: float = _p(0.45, NON_NEGATIVE, "orientation drift a reachable goal may need with the null space "
+                                "on (null_space.max_drift_rad above it leaves the path room), rad")
     reach_margin_rad: float = _p(0.15, NON_NEGATIVE, "a reachable goal keeps every joint this far inside its limits "
                                  "(room to arrive at speed and brake), rad")
 
@@ -247,7 +249,10 @@ class NullSpaceParams(_Validated):
     enabled: bool = _p(True, None, "use the freedom [du, dv, z] leaves to keep the joints off their limits")
     band_rad: float = _p(1.2, POSITIVE, "a joint this close to a limit is pushed away, rad")
     gain_s: float = _p(5.0, POSITIVE, "gain of the push (and of the pull back on drift), 1/s")
-    max_drift_rad: float = _p(0.5, NON_NEGATIVE, "orientation drift from the start allowed before the pull back, rad")
+    max_drift_rad: float = _p(0.6, NON_NEGATIVE, "orientation drift from the start allowed before the pull back, rad")
+    lock_zone_rad: float = _p(0.15, NON_NEGATIVE, "a joint whose braking stop would come this much closer than "
+                              "limits.joint_margin_rad to a limit is held still, the orientation giving way, rad")
+    max_speed_rad_s: float = _p(0.5, POSITIVE, "fastest joint speed the secondary task may add, rad/s")
     goal_gain_s: float = _p(1.0, NON_NEGATIVE, "pull of the redundancy towards the goal pose the reachability check found, 1/s")
 
 

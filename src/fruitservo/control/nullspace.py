@@ -22,7 +22,8 @@ import numpy as np
 
 from fruitservo.geometry import Array
 
-DRIFT_MARGIN_RAD = 0.01  # at the bound, turn back a little further than the bound itself
+DRIFT_MARGIN_RAD = 0.01    # past the bound, turn back a little further than the bound itself
+DRIFT_SOFT_BAND_RAD = 0.1  # the turning part of the secondary task fades out over this much before the bound
 
 
 def feature_interaction(du_px: float, dv_px: float, z_m: float, f_px: float) -> Array:
@@ -54,6 +55,36 @@ def joint_limit_gradient(q_rad: Array, q_min_rad: Array, q_max_rad: Array, band_
     return np.where(q_rad < low, q_rad - low, np.where(q_rad > high, q_rad - high, 0.0))
 
 
+def joints_to_lock(q_rad: Array, qd_rad_s: Array, q_min_rad: Array, q_max_rad: Array, accel_rad_s2: float,
+                   zone_rad: float) -> Array:
+    """Joints whose stop, braking from ``qd_rad_s`` now, would come within ``zone_rad`` of a limit they move towards."""
+    stop_at = q_rad + np.sign(qd_rad_s) * qd_rad_s**2 / (2.0 * accel_rad_s2)
+    return ((qd_rad_s < 0.0) & (stop_at < q_min_rad + zone_rad)) | ((qd_rad_s > 0.0) & (stop_at > q_max_rad - zone_rad))
+
+
+def with_joints_locked(A: Array, J_w: Array, qd_rad_s: Array, locked: Array, damping: float) -> Array:
+    """The same feature rates as ``qd_rad_s`` gives, without moving the ``locked`` joints, rad/s.
+
+    Task priority (Siciliano and Slotine): first the features, A_f qd_f = A qd, with the free joints
+    only; then, in what that leaves free, as little turning of the camera as possible
+    (J_w qd -> 0). The orientation the paper holds fixed gives way before a joint limit does.
+    """
+    free = ~locked
+    if not np.any(locked) or np.count_nonzero(free) < A.shape[0]:
+        return qd_rad_s
+    A_f, J_f = A[:, free], J_w[:, free]
+    qd_f = _damped_pinv(A_f, damping) @ (A @ qd_rad_s)
+    P = null_space_projector(A_f)
+    qd_f = qd_f + P @ (_damped_pinv(J_f @ P, damping) @ (-(J_f @ qd_f)))
+    out = np.zeros_like(qd_rad_s)
+    out[free] = qd_f
+    return out
+
+
+def _damped_pinv(M: Array, damping: float) -> Array:
+    return M.T @ np.linalg.inv(M @ M.T + damping * damping * np.eye(M.shape[0]))
+
+
 def orientation_drift(R_start: Array, R_now: Array) -> Array:
     """Rotation from the start orientation to the current one as an axis-angle vector in the base frame, rad."""
     R = R_now @ R_start.T
@@ -67,7 +98,8 @@ def orientation_drift(R_start: Array, R_now: Array) -> Array:
 
 def secondary_joint_velocity(
     A: Array, J_base: Array, q_rad: Array, q_min_rad: Array, q_max_rad: Array, drift_rad: Array,
-    band_rad: float, gain_s: float, max_drift_rad: float, q_goal_rad: Array | None = None, goal_gain_s: float = 0.0,
+    band_rad: float, gain_s: float, max_drift_rad: float, max_speed_rad_s: float,
+    q_goal_rad: Array | None = None, goal_gain_s: float = 0.0,
 ) -> Array:
     """P z_limits, and at the drift bound P z_back instead, rad/s.
 
@@ -84,9 +116,13 @@ def secondary_joint_velocity(
     if q_goal_rad is not None:
         z = z - goal_gain_s * (q_rad - q_goal_rad)
     qd = P @ z
+    largest = float(np.max(np.abs(qd)))
+    if largest > max_speed_rad_s:
+        qd *= max_speed_rad_s / largest
     angle = float(np.linalg.norm(drift_rad))
-    if angle >= max_drift_rad and angle > 0.0:
-        if float((J_base[3:] @ qd) @ drift_rad) > 0.0:  # it would turn the camera further away
-            qd = np.zeros_like(qd)
-        qd = qd - gain_s * (P @ (J_base[3:].T @ (drift_rad * (angle - max_drift_rad + DRIFT_MARGIN_RAD) / angle)))
+    room = max_drift_rad - angle
+    if room < DRIFT_SOFT_BAND_RAD and angle > 0.0 and float((J_base[3:] @ qd) @ drift_rad) > 0.0:
+        qd *= max(0.0, room) / DRIFT_SOFT_BAND_RAD  # slower and slower towards the bound, none past it
+    if room < 0.0:
+        qd = qd - gain_s * (P @ (J_base[3:].T @ (drift_rad * (DRIFT_MARGIN_RAD - room) / angle)))
     return qd

@@ -20,7 +20,9 @@ from fruitservo.config import FruitservoConfig
 from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
 from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
-from fruitservo.control.nullspace import feature_jacobian, orientation_drift, secondary_joint_velocity
+from fruitservo.control.nullspace import (
+    feature_jacobian, joints_to_lock, orientation_drift, secondary_joint_velocity, with_joints_locked,
+)
 from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
@@ -35,6 +37,7 @@ BEAM_INSIDE = 0.7  # a radius measurement wants the laser spot within this share
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
+LOCK_DAMPING = 1e-3  # damping of the task-priority solve with joints locked (feature-rate units)
 
 
 class Status(enum.StrEnum):
@@ -217,7 +220,7 @@ class Servo:
         puts it: at the depth of eq. 7 with r_a, and if not there, with r_a -+ 2 sigma (the fruit may be
         smaller or larger). Unreachable only when none is."""
         cam, dep, lim, ns = self.cfg.camera, self.cfg.depth, self.cfg.limits, self.cfg.null_space
-        max_drift = ns.max_drift_rad if ns.enabled else lim.fixed_drift_rad
+        max_drift = lim.reach_drift_rad if ns.enabled else lim.fixed_drift_rad
         first: Reach | None = None
         for radius in (dep.fruit_radius_m, dep.fruit_radius_m - 2 * dep.radius_prior_sigma_m,
                        dep.fruit_radius_m + 2 * dep.radius_prior_sigma_m):
@@ -318,10 +321,17 @@ class Servo:
         if ns.enabled and self._R_start is not None:
             A = feature_jacobian(J, R_base_cam, du, dv, plan.z_m, cam.f_px)
             lim = self.arm.limits
+            drift = orientation_drift(self._R_start, R_base_cam)
             qd_wanted = qd_wanted + secondary_joint_velocity(
-                A, J, q, lim.q_min_rad, lim.q_max_rad, orientation_drift(self._R_start, R_base_cam),
-                ns.band_rad, ns.gain_s, ns.max_drift_rad, None if self._reach is None else self._reach.q_goal_rad,
-                ns.goal_gain_s)
+                A, J, q, lim.q_min_rad, lim.q_max_rad, drift, ns.band_rad, ns.gain_s, ns.max_drift_rad, ns.max_speed_rad_s,
+                None if self._reach is None else self._reach.q_goal_rad, ns.goal_gain_s)
+            zone = self.cfg.limits.joint_margin_rad + ns.lock_zone_rad
+            accel = self.cfg.limits.joint_accel_rad_s2
+            moving_in = np.sign(qd_wanted) == np.sign(self._qd)  # the arm's own speed still carries it on
+            locked = (joints_to_lock(q, qd_wanted, lim.q_min_rad, lim.q_max_rad, accel, zone)
+                      | (moving_in & joints_to_lock(q, self._qd, lim.q_min_rad, lim.q_max_rad, accel, zone)))
+            if np.any(locked) and float(np.linalg.norm(drift)) < ns.max_drift_rad:
+                qd_wanted = with_joints_locked(A, J[3:], qd_wanted, locked, LOCK_DAMPING)
         qd = limit_joint_velocity(qd_wanted, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
         if not np.all(np.isfinite(qd)):
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
