@@ -188,7 +188,7 @@ class DepthParams(_Validated):
     laser_min_m: float = _p(0.005, NON_NEGATIVE, "shortest valid laser range, m")
     laser_max_m: float = _p(1.0, POSITIVE, "longest valid laser range, m")
     laser_sigma_m: float = _p(0.001, POSITIVE, "laser noise standard deviation, m")
-    process_sigma_m_s: float = _p(0.02, NON_NEGATIVE, "fruit motion along z_c per sqrt(s), m/sqrt(s)")
+    process_sigma_m_s: float = _p(0.005, NON_NEGATIVE, "fruit motion along z_c per sqrt(s), m/sqrt(s)")
     gate_sigmas: float = _p(5.0, POSITIVE, "innovation gate in standard deviations")
     laser_timeout_s: float = _p(0.4, POSITIVE, "approach stage without a laser estimate this long is a sensor fault, s")
 
@@ -230,7 +230,8 @@ class LimitParams(_Validated):
     joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
     lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
     max_duration_s: float = _p(15.0, POSITIVE, "a servo run longer than this times out, s")
-    reach_check: bool = _p(True, None, "decide before moving whether the goal can be reached (else: unreachable)")
+    reach_check: bool = _p(True, None, "decide before moving whether the goal can be reached (else: unreachable) and "
+                           "whether the servo's own path gets there (a rehearsal on the arm model; else: blocked)")
     reach_min_sigma: float = _p(0.05, NON_NEGATIVE, "a goal pose whose smallest singular value (Jacobian units) is "
                                 "below this is at the edge of the reach: unreachable")
     fixed_drift_rad: float = _p(0.05, NON_NEGATIVE, "orientation drift a goal may need when the null space is off, rad")
@@ -247,10 +248,10 @@ class NullSpaceParams(_Validated):
     _section: ClassVar[str] = "null_space"
 
     enabled: bool = _p(True, None, "use the freedom [du, dv, z] leaves to keep the joints off their limits")
-    band_rad: float = _p(1.2, POSITIVE, "a joint this close to a limit is pushed away, rad")
-    gain_s: float = _p(5.0, POSITIVE, "gain of the push (and of the pull back on drift), 1/s")
+    band_rad: float = _p(0.4, POSITIVE, "a joint this close to a limit is pushed away, rad")
+    gain_s: float = _p(2.0, POSITIVE, "gain of the push (and of the pull back on drift), 1/s")
     max_drift_rad: float = _p(0.6, NON_NEGATIVE, "orientation drift from the start allowed before the pull back, rad")
-    lock_zone_rad: float = _p(0.15, NON_NEGATIVE, "a joint whose braking stop would come this much closer than "
+    lock_zone_rad: float = _p(0.3, NON_NEGATIVE, "a joint whose braking stop would come this much closer than "
                               "limits.joint_margin_rad to a limit is held still, the orientation giving way, rad")
     max_speed_rad_s: float = _p(0.5, POSITIVE, "fastest joint speed the secondary task may add, rad/s")
     goal_gain_s: float = _p(1.0, NON_NEGATIVE, "pull of the redundancy towards the goal pose the reachability check found, 1/s")
@@ -339,7 +340,8 @@ class FruitservoConfig:
 # The paper's method exactly: eq. 7 and the laser conversion with the fixed mean radius r_a, eq. 4's
 # gains to the end and the stop rule on depth alone. The defaults add the online radius estimate
 # and the converging lateral finish.
-PAPER_METHOD = {"depth": {"radius_mode": "fixed"}, "control": {"lateral_finish": "paper", "settle_cycles": 1},
+PAPER_METHOD = {"depth": {"radius_mode": "fixed", "process_sigma_m_s": 0.02},
+                "control": {"lateral_finish": "paper", "settle_cycles": 1},
                 "null_space": {"enabled": False}, "limits": {"reach_check": False}}
 
 

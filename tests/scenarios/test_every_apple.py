@@ -13,11 +13,15 @@ NOISE = PointSensorNoise(pixel_sigma_px=0.5, radius_sigma_px=0.5, laser=LaserNoi
 
 @pytest.mark.parametrize("radius_mm", [35, 47, 55])
 def test_fruit_of_any_size_is_reached_within_1_mm_in_depth(jaka, radius_mm):
-    record, cfg = run_paper(jaka, paper=False, fruit_radius_m=radius_mm / 1000, seed=radius_mm, noise=NOISE)
+    record, cfg = run_paper(jaka, paper=False, fruit_radius_m=radius_mm / 1000)  # ideal sensors
     s = summarize(record, cfg)
-    assert s.status == "reached" and abs(s.error_z_mm) <= 1.0
-    assert np.hypot(s.error_x_mm, s.error_y_mm) <= 0.5
-    assert record.telemetry[-1].radius_m * 1000 == pytest.approx(radius_mm, abs=1.0)
+    assert s.status == "reached" and abs(s.error_z_mm) <= 0.5 and np.hypot(s.error_x_mm, s.error_y_mm) <= 0.3
+    assert record.telemetry[-1].radius_m * 1000 == pytest.approx(radius_mm, abs=0.2)
+    noisy = [summarize(*run_paper(jaka, paper=False, fruit_radius_m=radius_mm / 1000, seed=seed, noise=NOISE))
+             for seed in range(10)]  # pixel and radius noise 0.5 px, laser 0.8 mm, 2 % dropouts
+    assert all(n.status == "reached" for n in noisy)
+    assert sum(abs(n.error_z_mm) <= 1.0 for n in noisy) >= 9
+    assert np.median([abs(n.radius_est_mm - radius_mm) for n in noisy]) <= 0.5
 
 
 def test_with_the_papers_fixed_radius_the_same_fruit_misses_by_the_radius_difference(jaka):

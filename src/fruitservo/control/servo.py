@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fruitservo.config import FruitservoConfig
+from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
 from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
@@ -50,6 +50,7 @@ class Status(enum.StrEnum):
     LIMIT = "limit"
     TIMEOUT = "timeout"
     UNREACHABLE = "unreachable"  # decided before moving: no allowed pose puts the camera at the goal
+    BLOCKED = "blocked"  # decided before moving: the goal is in reach, the servo's path to it crosses a joint limit
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,27 +214,53 @@ class Servo:
             self._reach = self._decide_reach(seen, q, T_base_cam)
             if not self._reach.reachable:
                 return self._brake(t_s, Status.UNREACHABLE, self._reach.reason)
+            blocked = [why for radius in self._plausible_radii()
+                       if (why := self._rehearse(q, self._fruit_base(seen, T_base_cam, radius), radius))]
+            if len(blocked) >= 2:  # most plausible sizes of the fruit lead into a limit
+                return self._brake(t_s, Status.BLOCKED, blocked[0])
         return self._servo(seen, laser_range_m, t_s, q, T_base_cam, J)
+
+    def _plausible_radii(self) -> tuple[float, float, float]:
+        """The fruit's radius as the prior has it: r_a, and r_a -+ 2 sigma (the fruit may be smaller or larger)."""
+        dep = self.cfg.depth
+        return (dep.fruit_radius_m, dep.fruit_radius_m - 2 * dep.radius_prior_sigma_m,
+                dep.fruit_radius_m + 2 * dep.radius_prior_sigma_m)
+
+    def _fruit_base(self, seen: ObservationCheck, T_base_cam: Array, radius_m: float) -> Array:
+        """Where a sighting puts a fruit of ``radius_m`` (eq. 7 for its depth), in the base frame, m."""
+        cam = self.cfg.camera
+        z = radius_depth(seen.r_px, cam.f_px, radius_m)
+        fruit_cam = np.array([(seen.u_px - cam.u0_px) * z / cam.f_px, (seen.v_px - cam.v0_px) * z / cam.f_px, z])
+        return T_base_cam[:3, :3] @ fruit_cam + T_base_cam[:3, 3]
 
     def _decide_reach(self, seen: ObservationCheck, q: Array, T_base_cam: Array) -> Reach:
         """Whether any allowed pose puts the camera at the goal, for the fruit where its first sighting
-        puts it: at the depth of eq. 7 with r_a, and if not there, with r_a -+ 2 sigma (the fruit may be
-        smaller or larger). Unreachable only when none is."""
-        cam, dep, lim, ns = self.cfg.camera, self.cfg.depth, self.cfg.limits, self.cfg.null_space
+        puts it with any plausible radius: unreachable only when none does."""
+        lim, ns = self.cfg.limits, self.cfg.null_space
         max_drift = lim.reach_drift_rad if ns.enabled else lim.fixed_drift_rad
-        first: Reach | None = None
-        for radius in (dep.fruit_radius_m, dep.fruit_radius_m - 2 * dep.radius_prior_sigma_m,
-                       dep.fruit_radius_m + 2 * dep.radius_prior_sigma_m):
-            z = radius_depth(seen.r_px, cam.f_px, radius)
-            fruit_cam = np.array([(seen.u_px - cam.u0_px) * z / cam.f_px, (seen.v_px - cam.v0_px) * z / cam.f_px, z])
-            fruit_base = T_base_cam[:3, :3] @ fruit_cam + T_base_cam[:3, 3]
-            reach = goal_pose(self.arm, self.T_ee_cam, q, fruit_base, self.cfg.control.z_star_m, lim.reach_margin_rad,
-                              max_drift, lim.reach_min_sigma, self.cfg.singularity.length_scale)
+        decisions = []
+        for radius in self._plausible_radii():
+            reach = goal_pose(self.arm, self.T_ee_cam, q, self._fruit_base(seen, T_base_cam, radius),
+                              self.cfg.control.z_star_m, lim.reach_margin_rad, max_drift, lim.reach_min_sigma,
+                              self.cfg.singularity.length_scale)
             if reach.reachable:
                 return reach
-            first = first or reach
-        assert first is not None
-        return first
+            decisions.append(reach)
+        return decisions[0]
+
+    def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:
+        """Run this pick on the arm model first (point engine, ideal sensors, the fruit where it was first
+        seen): why its path would stop at a joint limit, or '' when it gets there."""
+        from fruitservo.loop import run_trial
+        from fruitservo.sim.point import PointSensorNoise, PointSim
+
+        cfg = from_dict({"limits": {"reach_check": False}}, self.cfg)
+        model = PointSim(self.arm, cfg, q, fruit_base_m, radius_m, PointSensorNoise(), np.random.default_rng(0))
+        rehearsal = Servo(self.arm, cfg)
+        run_trial(model, rehearsal, max_cycles=int(cfg.limits.max_duration_s / cfg.control.period_s) + 1, settle_cycles=0)
+        if rehearsal.status is Status.LIMIT:
+            return f"the path to the goal would stop at a joint limit ({rehearsal._sup.detail})"
+        return ""
 
     def _not_seen(self, t_s: float, why: str) -> tuple[Array, Telemetry]:
         """No usable observation this cycle: slow down, and after ``lost_timeout_s`` stop for good."""
