@@ -123,11 +123,39 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         a = s[f"error_{axis}_mm"]
         print(f"  {axis.upper()}: mean {a['mean']:+.2f}, max |.| {a['max_abs']:.2f}, variance {a['variance']:.2f} mm")
     print(f"motion time mean {t['mean']:.2f} s, median {t['median']:.2f}, p95 {t['p95']:.2f}, range {t['min']:.2f}-{t['max']:.2f}")
+    if "reachable" in s:
+        r, d = s["reachable"], s["share_declared"]
+        print(f"declared before moving: unreachable {d['unreachable']:.1%}, blocked {d['blocked']:.1%}; "
+              f"stopped at a joint limit after moving {s['share_limit_after_moving']:.1%}")
+        e = r["reached_error_mm"]
+        print(f"reachable picks {r['picks']}: reached under 3 mm {r['share_reached_under_3mm']:.1%} "
+              f"({r['share_of_attempted_reached_under_3mm']:.1%} of the {r['attempted']} not blocked); reached: error "
+              f"median {e['median']:.2f} mm, p95 {e['p95']:.2f}, max {e['max']:.2f}, mean X {e['mean_x']:+.2f}, "
+              f"mean Y {e['mean_y']:+.2f}")
+        if "median_error_by_radius_mm" in r:
+            print("median error by true radius: " + ", ".join(f"{k} {v:.2f}" for k, v in r["median_error_by_radius_mm"].items()))
     if "radius_error_mm" in s:
         r = s["radius_error_mm"]
         print(f"fruit radius error (R-hat - true): mean {r['mean']:+.2f} mm, median |.| {r['median_abs']:.2f}, max |.| {r['max_abs']:.2f}")
     print(f"{s['trials_run_now']} trials run now in {s['wall_time_s']:.1f} s ({s['workers']} workers); table {result.table_path}")
     return 0
+
+
+def cmd_reach_audit(args: argparse.Namespace) -> int:
+    """An independent search for goal poses of the picks a campaign declared unreachable."""
+    from fruitservo.experiments.campaign import read_table
+    from fruitservo.experiments.reach_audit import AUDIT_STARTS, audit_unreachable
+    from fruitservo.robot.arm import load_arm
+
+    folder = Path(args.folder)
+    meta = json.loads((folder / "campaign.json").read_text())
+    cfg = from_dict(meta["config"])
+    rows = [r | {"scenario": meta["scenario"]} for r in read_table(folder / "trials.csv")]
+    result = audit_unreachable(rows, load_arm(args.arm), cfg, args.sample)
+    print(f"{result.sampled} of {sum(r['status'] == 'unreachable' for r in rows)} picks declared unreachable searched "
+          f"again (SciPy least squares, {1 + AUDIT_STARTS} starts x 3 fruit sizes each): {result.found_reachable} found reachable"
+          + (f" (seeds {', '.join(map(str, result.seeds_found))})" if result.seeds_found else ""))
+    return 0 if result.found_reachable == 0 else 1
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -353,6 +381,12 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--detector", choices=("color", "yolo"), help="overrides perception.detector (mujoco engine)")
     campaign.add_argument("--out", help="campaign folder (resumed if it exists)")
     campaign.set_defaults(func=cmd_campaign)
+
+    audit = sub.add_parser("reach-audit", help="search independently for goal poses of picks declared unreachable")
+    audit.add_argument("folder", help="a campaign folder (its campaign.json and trials.csv)")
+    audit.add_argument("--sample", type=int, default=50, help="how many unreachable picks to search again")
+    audit.add_argument("--arm", default="jaka_zu3")
+    audit.set_defaults(func=cmd_reach_audit)
 
     compare = sub.add_parser("compare", help="compare methods on the same seeded trials")
     compare.add_argument("--scenario", default="paper-nonsingular",

@@ -33,7 +33,7 @@ from fruitservo.robot.reach import Reach, goal_pose
 
 NAN = math.nan
 POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an image was taken
-BEAM_INSIDE = 0.7  # a radius measurement wants the laser spot within this share of the radius from the centre
+BEAM_INSIDE = 0.85  # a radius measurement wants the laser spot within this share of the radius from the centre
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
@@ -143,7 +143,7 @@ class Servo:
         self._T_base_cam_prev: Array | None = None
         self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
         self._reach: Reach | None = None  # the reachability decision, taken at the first sighting
-        self._fruit_xy_cam_m: Array | None = None  # fruit centre's lateral place, dead-reckoned between sightings
+        self._fruit_base_m: Array | None = None  # fruit centre where it was last seen, base frame: dead reckoning
 
     @property
     def status(self) -> Status:
@@ -194,8 +194,6 @@ class Servo:
         motion_cam = np.zeros(3) if prev is None else prev[:3, :3].T @ (T_base_cam[:3, 3] - prev[:3, 3])
         self._T_base_cam_prev = T_base_cam
         self._laser.predict(float(motion_cam[2]), dt)
-        if self._fruit_xy_cam_m is not None:  # a static fruit moves the other way in the camera frame
-            self._fruit_xy_cam_m = self._fruit_xy_cam_m - motion_cam[:2]
 
         if self._sup.status is not Status.RUNNING:
             return self._brake(t_s, Status.RUNNING, "")
@@ -275,7 +273,7 @@ class Servo:
         z = self._laser.depth_m(t_s, self.cfg.depth.laser_timeout_s)
         cam = self.cfg.camera
         return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None and z > 0.0
-                and self._fruit_xy_cam_m is not None
+                and self._fruit_base_m is not None
                 and cam.f_px * self.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
     def _servo(
@@ -283,11 +281,13 @@ class Servo:
     ) -> tuple[Array, Telemetry]:
         """The law of one cycle. Without an observation (the fruit fills the image) the laser carries
         the last stretch, as in the paper, and the fruit's lateral place is dead-reckoned from the
-        camera's own motion since it was last seen."""
+        camera's own motion (translation and rotation) since it was last seen."""
         cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
         if obs is None:
             z_now = self._laser.depth_m(t_s, dep.laser_timeout_s)
-            du, dv = cam.f_px * self._fruit_xy_cam_m / z_now
+            assert self._fruit_base_m is not None and z_now is not None  # _fills_image checked both
+            fruit_cam = T_base_cam[:3, :3].T @ (self._fruit_base_m - T_base_cam[:3, 3])
+            du, dv = cam.f_px * fruit_cam[:2] / z_now
             r_px = z_radius = NAN
         else:
             du, dv, r_px = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px, obs.r_px
@@ -313,7 +313,9 @@ class Servo:
         if obs is not None:
             self._sup.t_last_seen_s = t_s
             self._sup.last_e_px = e
-            self._fruit_xy_cam_m = np.array([du, dv]) * (plan.z_m + lead) / cam.f_px
+            z_here = plan.z_m + lead
+            fruit_cam = np.array([du * z_here / cam.f_px, dv * z_here / cam.f_px, z_here])
+            self._fruit_base_m = T_base_cam[:3, :3] @ fruit_cam + T_base_cam[:3, 3]
         record = dict(
             stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=r_px, z_radius_m=z_radius,
             z_laser_raw_m=z_laser_raw, z_laser_m=NAN if z_filtered is None else z_filtered,

@@ -340,6 +340,40 @@ def _resumable_rows(spec: CampaignSpec, out_dir: Path, meta: dict) -> tuple[list
     return kept, dropped
 
 
+BEFORE_MOVING = ("unreachable", "blocked")  # statuses the servo decides before the arm moves
+RADIUS_BAND_MM = 5.0
+
+
+def _reachable_summary(rows: list[dict]) -> dict:
+    """The picks not declared out of reach before moving: how many end reached under 3 mm, their errors
+    (reached ones: median, p95, max, mean X and Y), the median error per 5 mm band of true radius, and
+    the share that stopped at a joint limit after moving."""
+    n = len(rows)
+    declared = {s: sum(r["status"] == s for r in rows) / n for s in BEFORE_MOVING}
+    reachable = [r for r in rows if r["status"] != "unreachable"]
+    attempted = [r for r in reachable if r["status"] != "blocked"]
+    reached = [r for r in attempted if r["status"] == "reached"]
+    out: dict = {"share_declared": declared, "share_limit_after_moving": sum(r["status"] == "limit" for r in rows) / n}
+    if not reached:
+        return out
+    e = np.array([float(r["error_mm"]) for r in reached])
+    out["reachable"] = {
+        "picks": len(reachable), "attempted": len(attempted),
+        "share_reached_under_3mm": float(sum(float(r["error_mm"]) < 3.0 for r in reached) / max(1, len(reachable))),
+        "share_of_attempted_reached_under_3mm": float(sum(float(r["error_mm"]) < 3.0 for r in reached) / max(1, len(attempted))),
+        "reached_error_mm": {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "max": float(e.max()),
+                             "mean_x": float(np.mean([float(r["error_x_mm"]) for r in reached])),
+                             "mean_y": float(np.mean([float(r["error_y_mm"]) for r in reached]))},
+    }
+    if "fruit_radius_m" in reached[0]:
+        bands: dict[str, list[float]] = {}
+        for r, err in zip(reached, e):
+            lo = RADIUS_BAND_MM * np.floor(float(r["fruit_radius_m"]) * 1000.0 / RADIUS_BAND_MM)
+            bands.setdefault(f"{lo:.0f}-{lo + RADIUS_BAND_MM:.0f} mm", []).append(float(err))
+        out["reachable"]["median_error_by_radius_mm"] = {k: float(np.median(v)) for k, v in sorted(bands.items())}
+    return out
+
+
 def summarize_table(rows: list[dict]) -> dict:
     """Success rate, error statistics per axis (mean, max |.|, variance), time distribution."""
     n = len(rows)
@@ -359,7 +393,8 @@ def summarize_table(rows: list[dict]) -> dict:
     out["error_mm"] = {"mean": float(e.mean()), "median": float(np.median(e)), "max": float(e.max()),
                        "variance": float(e.var()), "p95": float(np.percentile(e, 95))}
     out["share_under_4mm"] = float(np.mean(e < 4.0))
-    if rows and "fruit_radius_m" in rows[0]:
+    out |= _reachable_summary(rows)
+    if "fruit_radius_m" in rows[0]:
         radius_error = column("radius_est_mm") - column("fruit_radius_m") * 1000.0
         out["radius_error_mm"] = {"mean": float(radius_error.mean()), "median_abs": float(np.median(np.abs(radius_error))),
                                   "max_abs": float(np.abs(radius_error).max())}

@@ -1,0 +1,91 @@
+"""An independent check of the picks a campaign declared unreachable: are they really out of reach?
+
+The servo decides with its own Gauss-Newton search (``robot.reach``). This audit rebuilds each
+sampled pick from the campaign table (start pose and fruit from the draws) and searches again with
+another method: SciPy's bounded trust-region least squares over the joint angles, from the start
+pose and many random starts inside the limits, on residuals that hold the fruit at (0, 0, z*) in
+the camera frame and penalise orientation drift beyond the allowed bound. The allowed set is the
+servo's: joints ``limits.reach_margin_rad`` inside their limits, drift at most
+``limits.reach_drift_rad``, smallest singular value at least ``limits.reach_min_sigma``, for any
+fruit radius the prior admits (r_a -+ 2 sigma moves the goal along the line of sight).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fruitservo.config import FruitservoConfig
+from fruitservo.control.dls import camera_sigma_min
+from fruitservo.control.nullspace import orientation_drift
+from fruitservo.geometry import T_from_xyz_rpy
+from fruitservo.robot.arm import Arm
+
+AUDIT_STARTS = 60          # random starts per pick and fruit size, besides the start pose
+AUDIT_TOLERANCE_M = 0.001  # a solution puts the fruit within this of its goal place
+
+
+@dataclass(frozen=True, slots=True)
+class AuditResult:
+    """How many sampled unreachable picks the independent search found a goal pose for."""
+
+    sampled: int
+    found_reachable: int
+    seeds_found: tuple[int, ...]
+
+
+def audit_unreachable(rows: list[dict], arm: Arm, cfg: FruitservoConfig, sample: int, seed: int = 0) -> AuditResult:
+    """Search again, independently, for a goal pose of ``sample`` picks the table declares unreachable."""
+    from fruitservo.sim.scenarios import point_scenario
+
+    unreachable = [r for r in rows if r["status"] == "unreachable"]
+    rng = np.random.default_rng(seed)
+    chosen = [unreachable[i] for i in sorted(rng.choice(len(unreachable), min(sample, len(unreachable)), replace=False))]
+    found = []
+    for row in chosen:
+        scenario = point_scenario(str(row.get("scenario", "wide")), arm, cfg, int(row["seed"]), randomize=True)
+        if _independent_goal_exists(arm, cfg, scenario.q0_rad, scenario.fruit_world_m, scenario.fruit_radius_m, rng):
+            found.append(int(row["seed"]))
+    return AuditResult(len(chosen), len(found), tuple(found))
+
+
+def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fruit_base: np.ndarray,
+                             true_radius_m: float, rng: np.random.Generator) -> bool:
+    """A goal pose for the fruit at any place the servo's first sighting allows (its depth scaled by each
+    plausible radius over the true one: eq. 7 with that radius), inside the allowed set."""
+    from scipy.optimize import least_squares
+
+    lim, dep = cfg.limits, cfg.depth
+    T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+    lo, hi = arm.limits.q_min_rad + lim.reach_margin_rad, arm.limits.q_max_rad - lim.reach_margin_rad
+    max_drift = lim.reach_drift_rad if cfg.null_space.enabled else lim.fixed_drift_rad
+    T0 = arm.T_base_ee(q0) @ T_ee_cam
+    R0, p0 = T0[:3, :3], T0[:3, 3]
+    sighting = R0.T @ (fruit_base - p0)
+    goal = np.array([0.0, 0.0, cfg.control.z_star_m])
+
+    def residual(q: np.ndarray, target: np.ndarray) -> np.ndarray:
+        T = arm.T_base_ee(q) @ T_ee_cam
+        cam = T[:3, :3].T @ (target - T[:3, 3])
+        drift = float(np.linalg.norm(orientation_drift(R0, T[:3, :3])))
+        return np.r_[cam - goal, 0.1 * max(0.0, drift - max_drift)]
+
+    for radius in (dep.fruit_radius_m, dep.fruit_radius_m - 2 * dep.radius_prior_sigma_m,
+                   dep.fruit_radius_m + 2 * dep.radius_prior_sigma_m):
+        target = p0 + R0 @ (sighting * radius / true_radius_m)
+        for start in [np.clip(q0, lo, hi)] + [rng.uniform(lo, hi) for _ in range(AUDIT_STARTS)]:
+            sol = least_squares(residual, start, bounds=(lo, hi), args=(target,), xtol=1e-10, ftol=1e-10, max_nfev=400)
+            r = residual(sol.x, target)
+            if (np.linalg.norm(r[:3]) < AUDIT_TOLERANCE_M and r[3] == 0.0
+                    and camera_sigma_min(arm, cfg, sol.x) >= lim.reach_min_sigma):
+                return True
+    return False
+
+
+def audit_campaign(folder: Path, arm: Arm, cfg: FruitservoConfig, sample: int) -> AuditResult:
+    """``audit_unreachable`` on the table of a campaign folder."""
+    from fruitservo.experiments.campaign import read_table
+
+    return audit_unreachable(read_table(folder / "trials.csv"), arm, cfg, sample)

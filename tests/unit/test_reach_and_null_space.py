@@ -1,0 +1,111 @@
+"""The freedom the features leave and the reachability decision: the null space never changes the
+features' rates, a locked joint stays still, and a pick out of reach ends before the arm moves."""
+
+import numpy as np
+import pytest
+
+from fruitservo.config import FruitservoConfig, from_dict
+from fruitservo.control.nullspace import (
+    feature_interaction, feature_jacobian, orientation_drift, secondary_joint_velocity, with_joints_locked,
+)
+from fruitservo.control.servo import Servo, Status
+from fruitservo.geometry import T_from_xyz_rpy
+from fruitservo.loop import run_trial
+from fruitservo.robot.reach import goal_pose
+from fruitservo.sim.point import PointSensorNoise, PointSim, project_sphere
+from fruitservo.sim.scenarios import PAPER_START_Q_DEG, fruit_ahead_of_camera, point_scenario
+
+CFG = FruitservoConfig()
+T_EE_CAM = T_from_xyz_rpy(CFG.hand_eye.xyz_m, CFG.hand_eye.rpy_rad)
+
+
+def test_interaction_matrix_matches_the_motion_of_a_projected_point():
+    """Each column of L6 is the rate of [du, dv, approach] when the camera moves along that twist axis."""
+    f, rng = CFG.camera.f_px, np.random.default_rng(1)
+    for _ in range(50):
+        point = np.array([*rng.uniform(-0.1, 0.1, 2), rng.uniform(0.1, 0.6)])
+        du, dv = f * point[0] / point[2], f * point[1] / point[2]
+        L = feature_interaction(du, dv, point[2], f)
+        for axis in range(6):
+            twist, h = np.zeros(6), 1e-7
+            twist[axis] = 1.0
+            moved = point - h * (twist[:3] + np.cross(twist[3:], point))  # a static point in a moving camera
+            rate = (np.array([f * moved[0] / moved[2], f * moved[1] / moved[2], -moved[2]])
+                    - [du, dv, -point[2]]) / h
+            assert np.allclose(rate, L[:, axis], rtol=1e-4, atol=1e-3)
+
+
+def test_the_secondary_task_never_changes_the_features_rates(jaka):
+    """Projection check over 2,000 seeded random poses, images and drifts, near limits and away from them."""
+    rng = np.random.default_rng(2)
+    lim = jaka.limits
+    worst = 0.0
+    for _ in range(2000):
+        q = rng.uniform(lim.q_min_rad + 0.01, lim.q_max_rad - 0.01)
+        _, J = jaka.kinematics(q, T_EE_CAM[:3, 3])
+        R = (jaka.T_base_ee(q) @ T_EE_CAM)[:3, :3]
+        A = feature_jacobian(J, R, rng.uniform(-300, 300), rng.uniform(-220, 220), rng.uniform(0.07, 0.6), CFG.camera.f_px)
+        drift = rng.normal(0, 0.4, 3)
+        goal = rng.uniform(lim.q_min_rad, lim.q_max_rad)
+        qd = secondary_joint_velocity(A, J, q, lim.q_min_rad, lim.q_max_rad, drift, 0.4, 2.0, 0.6, 0.5, goal, 1.0)
+        if np.any(qd):
+            worst = max(worst, float(np.linalg.norm(A @ qd) / np.linalg.norm(A, 2) / np.linalg.norm(qd)))
+    assert worst < 1e-9
+
+
+def test_a_locked_joint_stays_still_and_the_features_move_as_before(jaka):
+    rng = np.random.default_rng(3)
+    lim = jaka.limits
+    for _ in range(300):
+        q = rng.uniform(lim.q_min_rad + 0.3, lim.q_max_rad - 0.3)
+        _, J = jaka.kinematics(q, T_EE_CAM[:3, 3])
+        R = (jaka.T_base_ee(q) @ T_EE_CAM)[:3, :3]
+        A = feature_jacobian(J, R, rng.uniform(-200, 200), rng.uniform(-150, 150), rng.uniform(0.1, 0.5), CFG.camera.f_px)
+        if np.linalg.svd(A, compute_uv=False)[-1] < 1e-2:
+            continue  # too close to a singular pose to ask five joints for three rates
+        qd = rng.normal(0, 0.5, 6)
+        locked = np.zeros(6, dtype=bool)
+        locked[rng.integers(6)] = True
+        out = with_joints_locked(A, J[3:], qd, locked, 1e-6)
+        assert np.all(out[locked] == 0.0)
+        assert np.allclose(A @ out, A @ qd, atol=1e-6 * max(1.0, float(np.linalg.norm(A @ qd))))
+
+
+def test_goal_pose_is_found_in_reach_and_refused_out_of_it(jaka):
+    q0 = np.deg2rad(PAPER_START_Q_DEG)
+    near = fruit_ahead_of_camera(jaka, CFG, q0, np.array([0.05, -0.037, 0.34]))
+    reach = goal_pose(jaka, T_EE_CAM, q0, near, 0.06, 0.15, 0.45, 0.05, 1000.0)
+    assert reach.reachable and reach.q_goal_rad is not None
+    T = jaka.T_base_ee(reach.q_goal_rad) @ T_EE_CAM
+    assert np.allclose(T[:3, :3].T @ (near - T[:3, 3]), [0, 0, 0.06], atol=5e-4)
+    assert np.linalg.norm(orientation_drift((jaka.T_base_ee(q0) @ T_EE_CAM)[:3, :3], T[:3, :3])) <= 0.45
+    far = fruit_ahead_of_camera(jaka, CFG, q0, np.array([0.0, 0.0, 1.5]))  # 1.5 m ahead: past the arm's reach
+    assert not goal_pose(jaka, T_EE_CAM, q0, far, 0.06, 0.15, 0.45, 0.05, 1000.0).reachable
+
+
+def test_a_pick_out_of_reach_is_declared_unreachable_with_zero_motion(jaka):
+    q0 = np.deg2rad(PAPER_START_Q_DEG)
+    fruit = fruit_ahead_of_camera(jaka, CFG, q0, np.array([0.02, 0.01, 1.5]))
+    assert project_sphere(np.array([0.02, 0.01, 1.5]), 0.047, CFG.camera.f_px, 0, 0) is not None  # in view
+    sim = PointSim(jaka, CFG, q0, fruit, 0.047, PointSensorNoise(), np.random.default_rng(0))
+    servo = Servo(jaka, CFG)
+    record = run_trial(sim, servo)
+    assert servo.status is Status.UNREACHABLE and "optical axis" in record.telemetry[-1].detail
+    assert all(not np.any(t.qd_rad_s) for t in record.telemetry)
+    assert np.array_equal(record.q_rad[-1], q0)
+    paper = Servo(jaka, from_dict({"limits": {"reach_check": False}}))  # without the check it moves, and fails
+    moved = run_trial(PointSim(jaka, CFG, q0, fruit, 0.047, PointSensorNoise(), np.random.default_rng(0)), paper)
+    assert paper.status is not Status.REACHED and np.any([np.any(t.qd_rad_s) for t in moved.telemetry])
+
+
+def test_wide_picks_are_seeded_draws_in_view(jaka):
+    a = point_scenario("wide", jaka, CFG, 5)
+    b = point_scenario("wide", jaka, CFG, 5)
+    c = point_scenario("wide", jaka, CFG, 6)
+    assert a.draws == b.draws and a.draws != c.draws
+    assert 0.030 <= a.draws["fruit_radius_m"] <= 0.055 and 0.20 <= a.draws["fruit_depth_m"] <= 0.55
+    assert [a.draws[f"q0_{k}_rad"] for k in range(1, 7)] == pytest.approx(list(a.q0_rad))
+    for seed in range(20):
+        s = point_scenario("wide", jaka, CFG, seed)
+        frame = s.point_sim(jaka, CFG).sense()
+        assert frame.observation is not None  # every pick starts with the fruit in view
