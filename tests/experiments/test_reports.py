@@ -27,9 +27,14 @@ def test_bad_method_list_is_refused(capsys):
 def test_paper_report_is_written(tmp_path):
     report = run_paper_experiments(tmp_path, trials=2, workers=2)
     text = report.read_text()
-    for needle in ("Table 1", "| traditional |", "| continuous |", "RPY drift", "fig10_variants_vz.png"):
+    for needle in ("Table 1", "| traditional |", "| continuous |", "RPY drift", "fig10_variants_vz.png",
+                   "| continuous, the servo's defaults |", "defaults (2)"):
         assert needle in text
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["variants"]["continuous"]["motion_time_s"] < results["variants"]["traditional"]["motion_time_s"]
     assert results["singular"]["min_sigma"] < 0.30
+    paper_cfg = json.loads((tmp_path / "campaign-disturbed" / "campaign.json").read_text())["config"]
+    default_cfg = json.loads((tmp_path / "campaign-disturbed-defaults" / "campaign.json").read_text())["config"]
+    assert paper_cfg["depth"]["radius_mode"] == "fixed" and default_cfg["depth"]["radius_mode"] == "estimate"
+    assert set(results["defaults"]["table1"]) == {"no disturbance", "with disturbance"}
     assert (tmp_path / "singular" / "fig13_singular_value.png").exists()

@@ -4,6 +4,10 @@
 2. Table 1: N trials without and N with disturbance (mean, max |.|, variance of the X, Y, Z and
    combined errors, mean motion time, share under 4 mm).
 3. The singular-path test: error, RPY drift, joint speeds and smallest singular value (Figs. 11-13).
+
+Everything runs the paper's own method (``config.PAPER_METHOD``); Table 1 and the variants also
+get a column for the servo's defaults (radius estimate, lateral finish, reachability, null space)
+on the same seeds, so a reader sees both.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fruitservo.config import from_dict  # noqa: E402
+from fruitservo.config import PAPER_METHOD, from_dict, paper_method  # noqa: E402
 from fruitservo.experiments.campaign import CampaignSpec, run_campaign  # noqa: E402
 from fruitservo.plots import save_figure  # noqa: E402
 from fruitservo.robot.arm import load_arm  # noqa: E402
@@ -68,16 +72,21 @@ def _fmt(triple: tuple[float, float, float]) -> str:
     return " / ".join(f"{v:.2f}" for v in triple)
 
 
-def _table1(ours: dict[str, dict], trials: int) -> str:
-    lines = [f"| | paper, no disturbance | ours, no disturbance ({trials}) | paper, with disturbance | "
-             f"ours, with disturbance ({trials}) |", "| --- | --- | --- | --- | --- |"]
+def _table1(ours: dict[str, dict], improved: dict[str, dict], trials: int) -> str:
+    lines = [f"| | paper, no disturbance | ours ({trials}) | defaults ({trials}) | paper, with disturbance | "
+             f"ours ({trials}) | defaults ({trials}) |", "| --- | --- | --- | --- | --- | --- | --- |"]
     a, b = ours["no disturbance"], ours["with disturbance"]
+    ia, ib = improved["no disturbance"], improved["with disturbance"]
     pa, pb = PAPER_TABLE["no disturbance"], PAPER_TABLE["with disturbance"]
     for key, label in (("x", "X error mean / max / var (mm)"), ("y", "Y error"), ("z", "Z error"), ("combined", "combined")):
-        lines.append(f"| {label} | {_fmt(pa[key])} | {_fmt(a[key])} | {_fmt(pb[key])} | {_fmt(b[key])} |")
-    lines.append(f"| mean motion time (s) | {pa['time']:.2f} | {a['time']:.2f} | {pb['time']:.2f} | {b['time']:.2f} |")
-    lines.append(f"| share under 4 mm | - | {a['under_4mm']:.0%} | {pb['under_4mm']:.0%} | {b['under_4mm']:.0%} |")
-    lines.append(f"| success (reached, error < 5 mm) | - | {a['success']:.0%} | - | {b['success']:.0%} |")
+        lines.append(f"| {label} | {_fmt(pa[key])} | {_fmt(a[key])} | {_fmt(ia[key])} | {_fmt(pb[key])} | {_fmt(b[key])} "
+                     f"| {_fmt(ib[key])} |")
+    lines.append(f"| mean motion time (s) | {pa['time']:.2f} | {a['time']:.2f} | {ia['time']:.2f} | {pb['time']:.2f} | "
+                 f"{b['time']:.2f} | {ib['time']:.2f} |")
+    lines.append(f"| share under 4 mm | - | {a['under_4mm']:.0%} | {ia['under_4mm']:.0%} | {pb['under_4mm']:.0%} | "
+                 f"{b['under_4mm']:.0%} | {ib['under_4mm']:.0%} |")
+    lines.append(f"| success (reached, error < 5 mm) | - | {a['success']:.0%} | {ia['success']:.0%} | - | "
+                 f"{b['success']:.0%} | {ib['success']:.0%} |")
     return "\n".join(lines)
 
 
@@ -85,14 +94,18 @@ def run_paper_experiments(out_dir: Path, trials: int = 20, workers: int = 2, see
     """Run everything and write ``report.md`` (with its PNGs and ``results.json``) into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     arm = load_arm("jaka_zu3")
-    variants = {m: run_sim(arm, from_dict({"control": {"method": m}}), "paper-nonsingular", seed) for m in METHODS}
+    variants = {m: run_sim(arm, paper_method(from_dict({"control": {"method": m}})), "paper-nonsingular", seed)
+                for m in METHODS}
     _variants_figure(variants, out_dir / "fig10_variants_vz.png")
-    tables = {}
+    defaults = run_sim(arm, from_dict({}), "paper-nonsingular", seed).summary
+    tables, improved = {}, {}
     for label, scenario in (("no disturbance", "paper-nonsingular"), ("with disturbance", "disturbed")):
-        spec = CampaignSpec(scenario, "continuous", trials, seed, "mujoco")
+        spec = CampaignSpec(scenario, "continuous", trials, seed, "mujoco", PAPER_METHOD)
         tables[label] = _stats(run_campaign(spec, out_dir / f"campaign-{scenario}", workers).rows)
+        spec = CampaignSpec(scenario, "continuous", trials, seed, "mujoco")
+        improved[label] = _stats(run_campaign(spec, out_dir / f"campaign-{scenario}-defaults", workers).rows)
     singular_dir = out_dir / "singular"
-    singular = run_sim(arm, from_dict({}), "paper-singular", seed, singular_dir)
+    singular = run_sim(arm, paper_method(from_dict({})), "paper-singular", seed, singular_dir)
     for name in ("fig07_path.png", "fig08_image_error.png", "fig09_depth.png", "fig10_vz.png"):
         (singular_dir / name).unlink()  # the report shows the singular-value and joint-speed figures
     s = singular.summary
@@ -100,6 +113,7 @@ def run_paper_experiments(out_dir: Path, trials: int = 20, workers: int = 2, see
     t = np.array([x.t_s for x in singular.record.telemetry])
     inside = t[sigma < 0.30]
     results = {"variants": {m: r.summary.as_dict() for m, r in variants.items()}, "table1": tables,
+               "defaults": {"continuous": defaults.as_dict(), "table1": improved},
                "singular": s.as_dict() | {"singular_from_s": float(inside[0]) if inside.size else None,
                                           "singular_to_s": float(inside[-1]) if inside.size else None}}
     (out_dir / "results.json").write_text(json.dumps(results, indent=1))
@@ -119,6 +133,8 @@ two slow pushes on the fruit). Regenerate with `fruitservo experiment paper --tr
 """ + "\n".join(
         f"| {m} | {r.summary.motion_time_s:.2f} | {r.summary.alignment_time_s:.2f} + {r.summary.approach_time_s:.2f} | "
         f"{r.summary.error_mm:.2f} | {PAPER_TIMES.get(m, '-')} |" for m, r in variants.items()) + f"""
+| continuous, the servo's defaults | {defaults.motion_time_s:.2f} | {defaults.alignment_time_s:.2f} + \
+{defaults.approach_time_s:.2f} | {defaults.error_mm:.2f} | - |
 
 The continuous variant takes {saving:.1%} less time than the traditional one (paper: 43.36 %).
 
@@ -128,7 +144,9 @@ The continuous variant takes {saving:.1%} less time than the traditional one (pa
 
 Each cell: mean / maximum absolute value / variance, mm.
 
-{_table1(tables, trials)}
+{_table1(tables, improved, trials)}
+
+"ours" is the paper's method; "defaults" the servo as it ships, on the same seeds.
 
 ## 3. The singular path (paper Figs. 11-13)
 
