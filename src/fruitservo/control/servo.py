@@ -37,6 +37,7 @@ BEAM_INSIDE = 0.85  # a radius measurement wants the laser spot within this shar
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
+REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
 LOCK_DAMPING = 1e-3  # damping of the task-priority solve with joints locked (feature-rate units)
 
 
@@ -211,7 +212,8 @@ class Servo:
         if self._reach is None and self.cfg.limits.reach_check:
             self._reach = self._decide_reach(seen, q, T_base_cam)
             if not self._reach.reachable:
-                return self._brake(t_s, Status.UNREACHABLE, self._reach.reason)
+                status = Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE
+                return self._brake(t_s, status, self._reach.reason)
             blocked = [why for radius in self._plausible_radii()
                        if (why := self._rehearse(q, self._fruit_base(seen, T_base_cam, radius), radius))]
             if len(blocked) >= 2:  # most plausible sizes of the fruit lead into a limit
@@ -236,14 +238,26 @@ class Servo:
         puts it with any plausible radius: unreachable only when none does."""
         lim, ns = self.cfg.limits, self.cfg.null_space
         max_drift = lim.reach_drift_rad if ns.enabled else lim.fixed_drift_rad
+        places = [self._fruit_base(seen, T_base_cam, radius) for radius in self._plausible_radii()]
         decisions = []
-        for radius in self._plausible_radii():
-            reach = goal_pose(self.arm, self.T_ee_cam, q, self._fruit_base(seen, T_base_cam, radius),
-                              self.cfg.control.z_star_m, lim.reach_margin_rad, max_drift, lim.reach_min_sigma,
-                              self.cfg.singularity.length_scale)
+        for fruit_base in places:
+            reach = goal_pose(self.arm, self.T_ee_cam, q, fruit_base, self.cfg.control.z_star_m, lim.reach_margin_rad,
+                              max_drift, lim.reach_min_sigma, self.cfg.singularity.length_scale)
             if reach.reachable:
                 return reach
             decisions.append(reach)
+        elsewhere = next((d for d in decisions if d.elsewhere), None)
+        if elsewhere is not None:
+            return elsewhere
+        # Out of reach only when even looser bounds reach none of the fruit's plausible places: the
+        # sighting is noisy, and a goal at the edge of the allowed set is one the servo should not try.
+        for fruit_base in places:
+            loose = goal_pose(self.arm, self.T_ee_cam, q, fruit_base, self.cfg.control.z_star_m,
+                              REACH_LOOSENING * lim.reach_margin_rad, max_drift / REACH_LOOSENING,
+                              REACH_LOOSENING * lim.reach_min_sigma, self.cfg.singularity.length_scale)
+            if loose.reachable or loose.elsewhere:
+                return Reach(False, f"the goal is at the edge of the allowed poses ({decisions[0].reason})", None,
+                             loose.drift_rad, elsewhere=True)
         return decisions[0]
 
     def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:

@@ -4,8 +4,12 @@ The goal is the camera with the fruit's centre on its optical axis at z* in fron
 equations, p_cam(q) = (0, 0, z*) for the fruit's place in the camera frame, in six joints. A
 damped Gauss-Newton search solves them inside the joint limits (less a margin), using the
 equations' null space to stay as close to the start orientation as it can, from the start pose and
-a few seeded perturbations of it. A solution counts when the orientation drift stays within the
-servo's bound and the arm is not stretched into its workspace boundary (smallest singular value).
+a few seeded perturbations of it (the configuration the servo moves in). A solution counts when the
+orientation drift stays within the servo's bound and the arm is not stretched into its workspace
+boundary (smallest singular value). When none is found near the start, seeded starts over the whole
+joint range tell apart a goal out of reach from one the arm reaches only in another configuration
+(another inverse-kinematics branch: elbow or wrist the other way), which a continuous servo
+cannot switch to without passing a singular pose.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from fruitservo.robot.arm import Arm
 IK_ITERATIONS = 300
 IK_RESTARTS = 8            # seeded perturbations of the start pose tried after the start pose itself
 IK_RESTART_SPREAD_RAD = 0.6
+IK_GLOBAL_STARTS = 40      # seeded starts over the whole joint range, when none near the start succeeds
 IK_TOLERANCE_M = 0.0005    # the fruit within this of its place in the camera frame
 IK_STEP_RAD = 0.3          # largest joint step of one iteration
 IK_ORIENTATION_GAIN = 0.2  # share of the drift the null-space step undoes per iteration
@@ -35,6 +40,7 @@ class Reach:
     reason: str
     q_goal_rad: Array | None = None
     drift_rad: float = float("nan")
+    elsewhere: bool = False  # not reachable from the start's configuration, but in another one
 
 
 def goal_pose(
@@ -47,7 +53,23 @@ def goal_pose(
     q0 = np.asarray(q_start_rad, dtype=float)
     R_start = (arm.T_base_ee(q0) @ T_ee_cam)[:3, :3]
     rng = np.random.default_rng(0)  # the same seeds for every call: the decision is repeatable
-    starts = [q0] + [np.clip(q0 + rng.uniform(-1, 1, q0.size) * IK_RESTART_SPREAD_RAD, lo, hi) for _ in range(IK_RESTARTS)]
+    near = [q0] + [np.clip(q0 + rng.uniform(-1, 1, q0.size) * IK_RESTART_SPREAD_RAD, lo, hi) for _ in range(IK_RESTARTS)]
+    found = _first_goal(arm, T_ee_cam, near, fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad, min_sigma, length_scale)
+    if found.reachable:
+        return found
+    anywhere = [rng.uniform(lo, hi) for _ in range(IK_GLOBAL_STARTS)]
+    other = _first_goal(arm, T_ee_cam, anywhere, fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad, min_sigma,
+                        length_scale)
+    if other.reachable:
+        return Reach(False, "the goal is reached only in another arm configuration (another inverse-kinematics "
+                            "branch), which the servo cannot switch to on its way", other.q_goal_rad, other.drift_rad,
+                     elsewhere=True)
+    return found
+
+
+def _first_goal(arm: Arm, T_ee_cam: Array, starts: list[Array], fruit_base_m: Array, z_star_m: float, lo: Array,
+                hi: Array, R_start: Array, max_drift_rad: float, min_sigma: float, length_scale: float) -> Reach:
+    """The first allowed goal pose found from ``starts``, else the reason the last solution failed."""
     best = Reach(False, "no joint angles inside the limits put the fruit on the optical axis at z*")
     for start in starts:
         q = _solve(arm, T_ee_cam, np.clip(start, lo, hi), fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad)
