@@ -181,7 +181,7 @@ class DepthParams(_Validated):
     radius_prior_sigma_m: float = _p(0.006, POSITIVE, "spread of fruit radii around r_a, m (the estimate's prior)")
     radius_sigma_px: float = _p(1.0, POSITIVE, "noise of the fitted image radius, px (weights the radius measurements)")
     radius_gate_sigmas: float = _p(4.0, POSITIVE, "a radius measurement this many sigmas from the estimate is refused")
-    radius_min_quality: float = _p(0.6, Range(0.0, 1.0), "fits of lower quality (hidden or cut outline) measure no radius")
+    radius_min_quality: float = _p(0.35, Range(0.0, 1.0), "fits of lower quality (hidden or cut outline) measure no radius")
     radius_hold_s: float = _p(1.5, NON_NEGATIVE, "estimate: until the radius is measured, the approach waits this long "
                               "at most where the whole fruit still fits the image, s")
     laser_offset_m: tuple[float, float] = _p((0.020, 0.0), Range(-0.2, 0.2), "laser axis (x, y) in the camera frame, m")
@@ -254,7 +254,7 @@ class NullSpaceParams(_Validated):
     lock_zone_rad: float = _p(0.3, NON_NEGATIVE, "a joint whose braking stop would come this much closer than "
                               "limits.joint_margin_rad to a limit is held still, the orientation giving way, rad")
     max_speed_rad_s: float = _p(0.5, POSITIVE, "fastest joint speed the secondary task may add, rad/s")
-    goal_gain_s: float = _p(1.0, NON_NEGATIVE, "pull of the redundancy towards the goal pose the reachability check found, 1/s")
+    goal_gain_s: float = _p(0.0, NON_NEGATIVE, "pull of the redundancy towards the goal pose the reachability check found, 1/s")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
