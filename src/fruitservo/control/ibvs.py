@@ -78,6 +78,17 @@ def finishing_gain(v_z_m_s: float, z_m: float, z_star_m: float, gain_max_s: floa
     return min(gain_max_s, max(0.0, v_z_m_s) / dz)
 
 
+def retreat_speed(z_m: float, z_star_m: float, gain_mm_s: float) -> float:
+    """Inside z* the speed that backs the camera out again, m/s (negative), 0 outside (our addition).
+
+    Eq. 8 never pulls back, so a camera carried past z* (by a damped, near-singular solution that
+    couples the lateral motion into z, or by braking) stays there. This continues the log law
+    through z* with its own slope there, v_z = a (z - z*) (a per mm, z in mm).
+    """
+    dz_mm = (z_m - z_star_m) * 1000.0
+    return gain_mm_s * dz_mm / 1000.0 if dz_mm < 0.0 else 0.0
+
+
 def image_error(du_px: float, dv_px: float) -> float:
     """Image error e = sqrt(du^2 + dv^2), px (SPEC section 5)."""
     return math.hypot(du_px, dv_px)

@@ -18,7 +18,7 @@ import numpy as np
 
 from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
-from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity
+from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity, retreat_speed
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
 from fruitservo.control.nullspace import (
     feature_jacobian, joints_to_lock, orientation_drift, secondary_joint_velocity, with_joints_locked,
@@ -349,6 +349,8 @@ class Servo:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
         v_z = self._hold_for_size(plan.v_z_m_s, plan.z_m, t_s)
+        if ctl.lateral_finish == "converge" and plan.stage is Stage.APPROACH and not plan.laser_missing:
+            v_z += retreat_speed(plan.z_m, ctl.z_star_m, ctl.approach_gain)
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         kp = ctl.kp
@@ -472,7 +474,8 @@ class Servo:
         ctl, sup = self.cfg.control, self._sup
         if stage is not Stage.APPROACH or laser_missing:
             return ""
-        sup.depth_ok_count = sup.depth_ok_count + 1 if z_m <= ctl.z_star_m + ctl.stop_tolerance_m else 0
+        past = ctl.lateral_finish == "converge" and z_m < ctl.z_star_m - ctl.stop_tolerance_m  # carried past z*
+        sup.depth_ok_count = sup.depth_ok_count + 1 if z_m <= ctl.z_star_m + ctl.stop_tolerance_m and not past else 0
         if sup.depth_ok_count >= ctl.settle_cycles:
             depth = f"depth within {ctl.stop_tolerance_m * 1000:g} mm of z*"
         else:
@@ -480,7 +483,7 @@ class Servo:
                 sup.z_best_m, sup.stall_count = z_m, 0
             else:
                 sup.stall_count += 1
-            if not (sup.stall_count >= ctl.stall_cycles and z_m <= ctl.z_star_m + ctl.stall_window_m):
+            if past or not (sup.stall_count >= ctl.stall_cycles and z_m <= ctl.z_star_m + ctl.stall_window_m):
                 return ""
             depth = f"depth stopped falling for {ctl.stall_cycles} cycles"
         if ctl.lateral_finish == "paper":
