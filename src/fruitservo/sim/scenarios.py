@@ -51,8 +51,9 @@ WIDE_MIN_MARGIN_RAD = 0.3
 # The fruit: depth uniform over 200-550 mm (where the detector finds apples, out to the reach of a
 # picking arm's camera); radius normal around 42 mm, sd 5 mm, within 30-55 mm (apples of 60-110 mm
 # diameter, the spread of dessert varieties from small Gala to large Honeycrisp); its outline
-# anywhere in the image with WIDE_EDGE_PX to spare.
+# anywhere in the image with WIDE_EDGE_PX to spare, and above the ground.
 WIDE_DEPTH_M = (0.20, 0.55)
+WIDE_MIN_FRUIT_HEIGHT_M = 0.15  # apples hang above the ground: a draw below this is drawn again
 WIDE_RADIUS_M = (0.042, 0.005, 0.030, 0.055)  # mean, sd, lowest, highest
 WIDE_EDGE_PX = 5.0
 
@@ -94,9 +95,14 @@ def _pick(name: str, valid: tuple[str, ...], arm: Arm, cfg: FruitservoConfig, rn
     """(start pose, fruit centre in the start camera frame, fruit radius, draws) of a named scenario;
     ``wide`` draws every pick, whatever ``randomize`` says."""
     if name == "wide":
-        q0 = _wide_start(arm, cfg, rng)
-        fruit_cam, radius, draws = _wide_fruit(cfg, rng)
-        return q0, fruit_cam, radius, draws | {f"q0_{k + 1}_rad": float(x) for k, x in enumerate(q0)}
+        for _ in range(1000):
+            q0 = _wide_start(arm, cfg, rng)
+            T_world_cam = T_world_cam_at(arm, cfg, q0)
+            for _ in range(20):
+                fruit_cam, radius, draws = _wide_fruit(cfg, rng)
+                if transform_point(T_world_cam, fruit_cam)[2] >= WIDE_MIN_FRUIT_HEIGHT_M + radius:
+                    return q0, fruit_cam, radius, draws | {f"q0_{k + 1}_rad": float(x) for k, x in enumerate(q0)}
+        raise RuntimeError("no wide pick with the fruit above the ground in 1,000 start poses")
     q0, fruit_cam = _start(name, valid)
     return (q0, *_draw_fruit(cfg, fruit_cam, rng, randomize))
 
