@@ -156,3 +156,17 @@ def test_laser_centre_depth_adds_the_sphere_cap():
     z = laser_centre_depth(0.2, 0.0, 0.0, 0.24, F, (0.02, 0.0), 0.047)
     assert z == pytest.approx(0.2 + math.sqrt(0.047**2 - 0.02**2))
     assert laser_centre_depth(0.2, 200.0, 0.0, 0.24, F, (0.02, 0.0), 0.047) is None
+
+
+def test_an_error_growing_past_delta_m_mid_approach_makes_the_traditional_variant_align_again():
+    """Stages follow this cycle's error alone: a push during the approach stops the traditional
+    variant's z motion until it has re-aligned; the continuous one keeps approaching, blended."""
+    args = dict(z_radius_m=0.20, z_laser_m=0.20, delta_m_px=15.0, delta_n_px=40.0, z_star_m=0.06, gain_mm_s=25.0)
+    before = plan_depth_and_speed(Method.TRADITIONAL, e_px=10.0, **args)
+    pushed = plan_depth_and_speed(Method.TRADITIONAL, e_px=22.0, **args)
+    again = plan_depth_and_speed(Method.TRADITIONAL, e_px=12.0, **args)
+    assert before.stage is Stage.APPROACH and before.v_z_m_s > 0.1
+    assert pushed.stage is Stage.ALIGN and pushed.v_z_m_s == 0.0
+    assert again.stage is Stage.APPROACH and again.v_z_m_s == before.v_z_m_s
+    continuous = plan_depth_and_speed(Method.CONTINUOUS, e_px=22.0, **args)
+    assert continuous.stage is Stage.TRANSITION and continuous.v_z_m_s == pytest.approx(before.v_z_m_s)

@@ -66,6 +66,12 @@ def plan_depth_and_speed(
     - discontinuous: aligning moves in z on the radius depth; a hard switch to the laser at delta_m.
     - continuous: as discontinuous, plus the transition zone where v_z = w v_z1 + (1 - w) v_z2 and
       the depth is blended with the same weight.
+
+    The stage is a function of this cycle's image error alone, with no memory (the paper switches
+    stages on e and names no hysteresis). So when the error grows past delta_m during the approach
+    (the fruit pushed aside), the traditional variant is aligning again: v_z = 0 until e is back
+    under delta_m, then it approaches on. The continuous variant goes back into its transition zone
+    and keeps approaching at the blended speed instead.
     """
     stage = classify_stage(method, e_px, delta_m_px, delta_n_px)
     v_radius = approach_speed(z_radius_m, z_star_m, gain_mm_s)
