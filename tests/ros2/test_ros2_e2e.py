@@ -119,6 +119,6 @@ def test_the_ros2_node_drives_the_simulated_pick(ros_env, jaka):
           f"median {np.median(latency):.2f} ms, p99 {np.percentile(latency, 99):.2f} ms; round trip through DDS "
           f"median {np.median(round_trip):.1f} ms over {len(round_trip)} cycles")
     # Over DDS a frame can be dropped and resent, and the laser can land a period late: the ROS picks
-    # ended 0.27-1.76 mm off over eight runs (in-process 1.02 mm). Both must be rendered-loop accurate.
+    # ended 0.27-1.76 mm off over six runs (in-process 1.02 mm). Both must be rendered-loop accurate.
     assert error_ros <= 2.0 and abs(error_ros - in_process) <= 1.5
     bench.node.destroy_node()
