@@ -124,3 +124,12 @@ def test_a_complex_joint_state_is_refused_not_cut_to_its_real_part():
     qd, tel = servo.step(FruitObservation(330.0, 230.0, 60.0), None, START_Q + 0.1j, 0.04)
     assert tel.status is Status.SENSOR_FAULT and "complex" in tel.detail
     assert not np.any(qd)
+
+
+def test_a_fruit_imaged_smaller_than_a_pixel_is_no_target():
+    """Hypothesis found r = 1.7e-169 px: its depth f r_a / r overflowed the reachability search."""
+    servo = Servo(ARM, CFG)
+    qd, tel = servo.step(FruitObservation(0.0, 0.0, 1.6518632956666932e-169), None, np.zeros(6), 0.0)
+    assert tel.status is Status.RUNNING and "radius" in tel.detail and not np.any(qd)
+    qd, tel = servo.step(FruitObservation(320.0, 240.0, 1.0), None, START_Q, 0.04)  # 20 m away
+    assert tel.status is Status.UNREACHABLE and not np.any(qd)

@@ -16,6 +16,9 @@ import numpy as np
 from fruitservo.geometry import Array
 
 
+MIN_RADIUS_PX = 1.0  # a fruit imaged smaller than this is no target to servo to
+
+
 def real_number(x: object) -> float | None:
     """``x`` as a finite float if it is a real number (int, float or a NumPy real scalar, not a bool), else ``None``."""
     if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
@@ -64,8 +67,9 @@ def check_observation(obs: object, width_px: int, height_px: int, f_px: float) -
     """The observation's centre and radius if they describe a fruit the camera can see.
 
     The centre may lie outside the image by up to one image size (a fruit cut by the border has
-    its centre's projection beyond it); the radius must be positive and below the focal length,
-    since f R / z < f for any camera outside the fruit (z > R).
+    its centre's projection beyond it); the radius must be at least ``MIN_RADIUS_PX`` (smaller, a
+    fruit is tens of metres away or not there) and below the focal length, since f R / z < f for
+    any camera outside the fruit (z > R).
     """
     nan = math.nan
     fields = tuple(real_number(getattr(obs, name, None)) for name in ("u_px", "v_px", "r_px"))
@@ -74,8 +78,8 @@ def check_observation(obs: object, width_px: int, height_px: int, f_px: float) -
         return ObservationCheck(nan, nan, nan, "observation centre or radius not a finite number")
     if not (-width_px <= u <= 2 * width_px and -height_px <= v <= 2 * height_px):
         return ObservationCheck(nan, nan, nan, f"observation centre ({u:.4g}, {v:.4g}) px far outside the image")
-    if not 0.0 < r < f_px:
-        return ObservationCheck(nan, nan, nan, f"observation radius {r:.4g} px not in (0, f = {f_px:g}) px")
+    if not MIN_RADIUS_PX <= r < f_px:
+        return ObservationCheck(nan, nan, nan, f"observation radius {r:.4g} px not in [{MIN_RADIUS_PX:g}, f = {f_px:g}) px")
     quality = real_number(getattr(obs, "quality", None))
     t_image = real_number(getattr(obs, "t_s", None))
     return ObservationCheck(u, v, r, "", 0.0 if quality is None else min(1.0, max(0.0, quality)),

@@ -210,7 +210,10 @@ class Servo:
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
             return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
         if self._reach is None and self.cfg.limits.reach_check:
-            self._reach = self._decide_reach(seen, q, T_base_cam)
+            try:
+                self._reach = self._decide_reach(seen, q, T_base_cam)
+            except np.linalg.LinAlgError as exc:  # a numerical failure must not end the process
+                self._reach = Reach(False, f"the reachability search failed ({exc}): not moving")
             if not self._reach.reachable:
                 status = Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE
                 return self._brake(t_s, status, self._reach.reason)

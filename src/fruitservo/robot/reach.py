@@ -25,6 +25,7 @@ from fruitservo.robot.arm import Arm
 IK_ITERATIONS = 300
 IK_RESTARTS = 8            # seeded perturbations of the start pose tried after the start pose itself
 IK_RESTART_SPREAD_RAD = 0.6
+MAX_GOAL_DISTANCE_M = 10.0  # a fruit seen farther than this from the camera is out of any arm's reach
 IK_GLOBAL_STARTS = 40      # seeded starts over the whole joint range, when none near the start succeeds
 IK_TOLERANCE_M = 0.0005    # the fruit within this of its place in the camera frame
 IK_STEP_RAD = 0.3          # largest joint step of one iteration
@@ -51,7 +52,10 @@ def goal_pose(
     lim = arm.limits
     lo, hi = lim.q_min_rad + margin_rad, lim.q_max_rad - margin_rad
     q0 = np.asarray(q_start_rad, dtype=float)
-    R_start = (arm.T_base_ee(q0) @ T_ee_cam)[:3, :3]
+    T0 = arm.T_base_ee(q0) @ T_ee_cam
+    if not (np.all(np.isfinite(fruit_base_m)) and np.linalg.norm(fruit_base_m - T0[:3, 3]) <= MAX_GOAL_DISTANCE_M):
+        return Reach(False, f"the fruit would be {np.linalg.norm(fruit_base_m - T0[:3, 3]):.3g} m away: no arm reaches it")
+    R_start = T0[:3, :3]
     rng = np.random.default_rng(0)  # the same seeds for every call: the decision is repeatable
     near = [q0] + [np.clip(q0 + rng.uniform(-1, 1, q0.size) * IK_RESTART_SPREAD_RAD, lo, hi) for _ in range(IK_RESTARTS)]
     found = _first_goal(arm, T_ee_cam, near, fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad, min_sigma, length_scale)
