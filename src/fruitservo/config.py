@@ -1,4 +1,4 @@
-"""Every parameter of the servo as validated frozen dataclasses (paper defaults, SPEC section 7).
+"""Every parameter of the servo as validated frozen dataclasses (the paper's values by default).
 
 One TOML file can override any value: each section of ``FruitservoConfig`` is a TOML table of
 the same name (``[control]``, ``[camera]``, ...). A bad value is refused with a
@@ -112,7 +112,7 @@ def _check_number(key: str, x: Any, rng: Range | None) -> None:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CameraParams(_Validated):
-    """Pinhole camera (SPEC section 10). Pixel coordinates follow OpenCV (pixel (i, j) has its centre at
+    """Pinhole camera (the paper's 640 x 480 camera). Pixel coordinates follow OpenCV (pixel (i, j) has its centre at
     (j, i)), so the image centre, the default principal point, is ((width - 1) / 2, (height - 1) / 2)."""
 
     _section: ClassVar[str] = "camera"
@@ -132,7 +132,7 @@ class CameraParams(_Validated):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ControlParams(_Validated):
-    """The image-based law (eq. 4, 8, 12) and the stop rule (SPEC sections 3, 5, 11)."""
+    """The image-based law (eq. 4, 8, 12) and the stop rule."""
 
     _section: ClassVar[str] = "control"
 
@@ -172,7 +172,7 @@ class ControlParams(_Validated):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DepthParams(_Validated):
-    """Radius depth (eq. 7) and the laser Kalman filter (SPEC section 4)."""
+    """Radius depth (eq. 7) and the laser Kalman filter."""
 
     _section: ClassVar[str] = "depth"
 
@@ -201,7 +201,7 @@ class DepthParams(_Validated):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SingularityParams(_Validated):
-    """Dynamic damped least squares (eq. 15-16) and the unit its thresholds are in (SPEC section 6)."""
+    """Dynamic damped least squares (eq. 15-16) and the unit its thresholds are in."""
 
     _section: ClassVar[str] = "singularity"
 
@@ -270,7 +270,7 @@ class HandEyeParams(_Validated):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PerceptionParams(_Validated):
-    """Detector choice, YOLO thresholds and the paper's HSV segmentation (SPEC section 2)."""
+    """Detector choice, YOLO thresholds and the paper's HSV segmentation."""
 
     _section: ClassVar[str] = "perception"
     detector: str = _p("color", None, "color (HSV blobs) or yolo (ONNX model)")

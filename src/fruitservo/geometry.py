@@ -1,4 +1,4 @@
-"""SE(3) and SO(3) helpers in the monogram convention of DESIGN.md (``T_a_b``: frame b in frame a)."""
+"""SE(3) and SO(3) helpers in the monogram convention (``T_a_b``: frame b expressed in frame a)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Scores of one trial: times, final positioning error (SPEC section 8), orientation drift, peaks."""
+"""Scores of one trial: times, final positioning error (the paper's Table 1 figures), orientation drift, peaks."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class TrialSummary:
 
 
 def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
-    """Figures of SPEC section 8 from a recorded trial.
+    """The paper's Table 1 figures from a recorded trial.
 
     Motion time runs from the first cycle to the cycle at which the servo declared its end;
     alignment time to the first cycle in the approach stage. The final position is the fruit

@@ -78,10 +78,9 @@ def test_first_choice_is_nearest_the_centre_or_largest():
     assert FruitLock(LockParams(choose="largest")).update([near, big], 0.0) is big
 
 
-DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "apple-bbch81"
+DATASET = Path(__file__).resolve().parents[1] / "data" / "apple-bbch81-sample"  # see its README
 
 
-@pytest.mark.skipif(not DATASET.exists(), reason="the shared orchard dataset is not beside this checkout")
 def test_evaluation_on_real_orchard_images(tmp_path):
     images = sorted((DATASET / "images").glob("DSC_1052_*.jpg"))[:6]
     folder = tmp_path / "images"

@@ -2,11 +2,10 @@
 
 from pathlib import Path
 
-import pytest
 
 from fruitservo.perception.train import TrainSettings, photo_id, prepare_dataset, split_by_photo
 
-DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "apple-bbch81"
+DATASET = Path(__file__).resolve().parents[1] / "data" / "apple-bbch81-sample"  # see its README
 
 
 def test_photo_ids_and_a_seeded_split():
@@ -18,7 +17,6 @@ def test_photo_ids_and_a_seeded_split():
     assert split_by_photo(names, 0.2, seed=4) != (train, val)
 
 
-@pytest.mark.skipif(not DATASET.exists(), reason="the shared orchard dataset is not beside this checkout")
 def test_prepared_dataset_keeps_each_photo_on_one_side(tmp_path):
     data_yaml = prepare_dataset(DATASET, tmp_path, TrainSettings())
     assert "train: images/train" in data_yaml.read_text()

@@ -1,4 +1,4 @@
-"""Closed-loop runs of paper-nonsingular on the point engine (SPEC sections 8 and 11)."""
+"""Closed-loop runs of paper-nonsingular on the point engine (the paper's scenario and figures)."""
 
 import dataclasses
 

@@ -1,4 +1,4 @@
-"""Kinematics of the shipped arms against finite differences, SPEC section 9 and DH tables."""
+"""Kinematics of the shipped arms against finite differences and the makers' DH tables."""
 
 import shutil
 

@@ -42,7 +42,7 @@ def test_eq16_lambda_at_sigma_0_15_is_0_125():
 
 
 def test_eq7_radius_depth():
-    # SPEC section 10: 51 px at 400 mm, 69 px at 300 mm, 206 px at 100 mm.
+    # The paper's camera: 51 px at 400 mm, 69 px at 300 mm, 206 px at 100 mm.
     assert radius_depth(F * 0.047 / 0.400, F, 0.047) == pytest.approx(0.400)
     assert radius_depth(51.45, F, 0.047) == pytest.approx(0.400, rel=2e-3)
     assert radius_depth(205.8, F, 0.047) == pytest.approx(0.100, rel=1e-3)

@@ -1,6 +1,6 @@
 """Joint velocities from a base-frame twist: dynamic damped least squares and joint limits.
 
-SPEC section 6 (paper eq. 15-16). The Jacobian's length unit is explicit: its linear rows and
+Paper eq. 15-16. The Jacobian's length unit is explicit: its linear rows and
 the twist's linear part are scaled by ``length_scale`` (1000 for mm) before the singular values
 are compared with w0, because the paper's thresholds fit a Jacobian in mm per rad.
 """

@@ -1,4 +1,4 @@
-"""The image-based laws of the paper as pure functions (SPEC sections 3 and 5).
+"""The image-based laws of the paper as pure functions (eq. 2, 4, 7, 8, 12).
 
 Units: pixel quantities end in ``_px``; depths and speeds are SI (m, m/s) at every edge. The z
 law (eq. 8) is defined in mm inside ``approach_speed`` only.
@@ -90,7 +90,7 @@ def retreat_speed(z_m: float, z_star_m: float, gain_mm_s: float) -> float:
 
 
 def image_error(du_px: float, dv_px: float) -> float:
-    """Image error e = sqrt(du^2 + dv^2), px (SPEC section 5)."""
+    """Image error e = sqrt(du^2 + dv^2), px (the error that decides the stage)."""
     return math.hypot(du_px, dv_px)
 
 

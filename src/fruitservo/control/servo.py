@@ -286,7 +286,7 @@ class Servo:
 
     def _fills_image(self, t_s: float) -> bool:
         """Last seen with the laser spot on the fruit (e <= delta_n), and now so close (by a fresh laser
-        depth) that the fruit overfills the image (SPEC section 10)."""
+        depth) that the fruit overfills the image (below ~75 mm with this lens)."""
         z = self._laser.depth_m(t_s, self.cfg.depth.laser_timeout_s)
         cam = self.cfg.camera
         return (self._sup.last_e_px <= self.cfg.control.delta_n_px and z is not None and z > 0.0

@@ -1,4 +1,4 @@
-"""The three variants of the two-stage servo compared in the paper (SPEC section 5, Fig. 10).
+"""The three variants of the two-stage servo compared in the paper (its Fig. 10).
 
 Each variant decides, from the image error, which depth feeds the interaction matrix and what
 the approach speed v_z is. ``plan_depth_and_speed`` is a pure function of explicit inputs.
@@ -13,7 +13,7 @@ from fruitservo.control.ibvs import approach_speed, transition_weight
 
 
 class Method(enum.StrEnum):
-    """The servo variants of SPEC section 5."""
+    """The servo variants the paper compares."""
 
     TRADITIONAL = "traditional"      # no z motion until aligned, then laser approach
     DISCONTINUOUS = "discontinuous"  # z motion from radius depth, hard switch to laser at delta_m

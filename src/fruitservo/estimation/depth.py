@@ -1,4 +1,4 @@
-"""Depth of the fruit centre along the optical axis from the image radius and from the laser (SPEC section 4)."""
+"""Depth of the fruit centre along the optical axis from the image radius and from the laser (eq. 7 and the beam's geometry)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Kalman filter of the fruit-centre depth from laser ranges (SPEC section 4).
+"""Kalman filter of the fruit-centre depth from laser ranges.
 
 State: the depth z (m) of the fruit centre along the optical axis. Prediction uses the camera's
 own displacement along z_c since the last cycle (control input, from forward kinematics);

@@ -28,7 +28,7 @@ from fruitservo.robot.arm import load_arm  # noqa: E402
 from fruitservo.runs import SimRun, run_sim  # noqa: E402
 
 METHODS = ("traditional", "discontinuous", "continuous")
-# SPEC section 8: (mean, max |.|, variance) per axis and combined, mm; mean motion time s; share under 4 mm.
+# The paper's Table 1: (mean, max |.|, variance) per axis and combined, mm; mean motion time s; share under 4 mm.
 PAPER_TABLE = {
     "no disturbance": {"x": (0.21, 1.41, 0.49), "y": (0.11, 1.54, 1.12), "z": (2.05, 3.41, 0.71),
                        "combined": (2.06, 4.00, 1.41), "time": 2.74, "under_4mm": None},
@@ -168,7 +168,7 @@ units) is below w0 = 0.30 from {results['singular']['singular_from_s']:.2f} s to
 ## Where our figures differ from the paper's, and why
 
 - Start pose: the paper gives none. Ours puts the fruit at (50, -37, 340) mm in the camera frame
-  (SPEC section 11) from a pose far from singularities; times depend on that start.
+  from a pose far from singularities; times depend on that start.
 - Z error: the servo turns the laser's surface distance into the centre depth with the mean radius
   r_a, so a fruit a few mm larger or smaller than 47 mm shifts the final depth by about the same
   amount; the paper's Z bias (2.05 mm) is of that kind. Our spread in Z follows the radius spread

@@ -1,4 +1,4 @@
-"""Fruit detectors behind one protocol: an RGB image in, scored boxes out (SPEC section 2, step 1)."""
+"""Fruit detectors behind one protocol: an RGB image in, scored boxes out (the paper's perception, step 1)."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ from fruitservo.perception.track import FruitLock
 
 
 class FruitPerception:
-    """The paper's perception chain (SPEC section 2) with a swappable detector."""
+    """The paper's perception chain with a swappable detector."""
 
     def __init__(
         self, detector: Detector, lock: FruitLock, fit_params: FitParams | None = None, max_boxes: int = 8,

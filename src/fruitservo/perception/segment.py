@@ -1,4 +1,4 @@
-"""The paper's segmentation and circle fit inside a detection box (SPEC section 2, steps 2-3).
+"""The paper's segmentation and circle fit inside a detection box (the paper's perception, steps 2-3).
 
 HSV threshold of the H channel (with S and V floors), erode then dilate, the outer contour of the
 largest region, then a robust fit: contour points on the image border or in concave stretches (an

@@ -1,4 +1,4 @@
-"""Lock on one fruit and stay on it from frame to frame (SPEC section 2, step 4).
+"""Lock on one fruit and stay on it from frame to frame (the paper's perception, step 4).
 
 The lock predicts the fruit's next image position from its recent motion and accepts only a
 candidate inside a gate scaled by the fruit's size, whose radius changed plausibly. It survives

@@ -1,4 +1,4 @@
-"""Named, seeded scenarios for the point engine and the MuJoCo engine (SPEC section 11).
+"""Named, seeded scenarios for the point engine and the MuJoCo engine.
 
 A scenario fixes the start pose and where the target fruit hangs. With ``randomize`` a trial draws
 what the scenario lets vary from its seed (fruit true radius around r_a, the fruit's place around
@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 # A JAKA Zu 3 start far from its singularities (smallest singular value 0.63 in mm units, and no
 # lower on the way to the fruit): elbow folded back, the camera 0.23 m up looking forward along ~+x.
 PAPER_START_Q_DEG = (0.0, 163.8, 56.2, -28.0, 106.5, 0.0)
-# SPEC section 11: the fruit centre in the start camera frame (du ~ +64 px, dv ~ -48 px, r ~ 61 px).
+# The paper's scenario: the fruit centre in the start camera frame (du ~ +64 px, dv ~ -48 px, r ~ 61 px).
 PAPER_FRUIT_IN_CAM_M = (0.050, -0.037, 0.340)
 # A start whose servo path crosses the wrist singularity (q5 passes 0) on the way to the fruit.
 SINGULAR_START_Q_DEG = (-8.21, 78.16, -113.88, 35.71, 39.48, 29.87)
@@ -201,7 +201,7 @@ def paper_nonsingular(
     arm: Arm, cfg: FruitservoConfig, *, seed: int = 0, fruit_radius_m: float | None = None,
     noise: PointSensorNoise | None = None,
 ) -> Scenario:
-    """SPEC section 11 on the point engine: the fruit at (50, -37, 340) mm in the start camera frame."""
+    """The paper's scenario on the point engine: the fruit at (50, -37, 340) mm in the start camera frame."""
     return point_scenario("paper-nonsingular", arm, cfg, seed, fruit_radius_m=fruit_radius_m, noise=noise)
 
 

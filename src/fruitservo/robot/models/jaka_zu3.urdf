@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!-- JAKA Zu 3, written for fruitservo from the joint table of JAKA's public robot description
-     (SPEC section 9). Joint origins, axes, limits and link masses are JAKA's; inertias and the
+     (JAKA's published DH table). Joint origins, axes, limits and link masses are JAKA's; inertias and the
      cylinder geometry are our approximations (for rendering and clearance, not dynamics).
      Frames: base_link (the robot base) ... flange (tool flange, z = approach axis). -->
 <robot name="jaka_zu3">

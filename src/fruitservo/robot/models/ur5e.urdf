@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!-- UR5e, written for fruitservo from Universal Robots' published standard DH parameters
-     (SPEC section 9): joint i+1 sits at Tz(d_i) Tx(a_i) Rx(alpha_i) from joint i, so these frames
+     (UR's published DH table): joint i+1 sits at Tz(d_i) Tx(a_i) Rx(alpha_i) from joint i, so these frames
      are the DH frames. Masses are UR's; inertias and geometry are our approximations. -->
 <robot name="ur5e">
   <material name="ur_blue"><color rgba="0.45 0.62 0.80 1"/></material>
