@@ -2,7 +2,6 @@
 
 from pathlib import Path
 
-
 from fruitservo.perception.train import TrainSettings, photo_id, prepare_dataset, split_by_photo
 
 DATASET = Path(__file__).resolve().parents[1] / "data" / "apple-bbch81-sample"  # see its README
