@@ -198,6 +198,12 @@ class DepthParams(_Validated):
         if self.radius_mode not in RADIUS_MODES:
             raise ConfigError("depth.radius_mode", self.radius_mode, " or ".join(RADIUS_MODES))
 
+    @property
+    def plausible_radii_m(self) -> tuple[float, float, float]:
+        """The fruit's radius as the prior has it: r_a, and r_a -+ 2 sigma (smaller or larger fruit)."""
+        return (self.fruit_radius_m, self.fruit_radius_m - 2 * self.radius_prior_sigma_m,
+                self.fruit_radius_m + 2 * self.radius_prior_sigma_m)
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SingularityParams(_Validated):
@@ -315,6 +321,11 @@ class FruitservoConfig:
     null_space: NullSpaceParams = field(default_factory=NullSpaceParams)
     hand_eye: HandEyeParams = field(default_factory=HandEyeParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
+
+    @property
+    def reach_drift_rad(self) -> float:
+        """Orientation drift a reachable goal may need: with the null space on, or holding the orientation."""
+        return self.limits.reach_drift_rad if self.null_space.enabled else self.limits.fixed_drift_rad
 
     def __post_init__(self) -> None:
         """Rules across sections: a goal outside the fruit and in the laser's range, timeouts of a period or more."""

@@ -50,10 +50,11 @@ def dls_joint_velocity(J_base: Array, twist_base: Array, lambda0: float, w0: flo
     return DlsSolution(qd, sigma_min, lam)
 
 
-def camera_sigma_min(arm, cfg, q_rad: Array) -> float:
-    """Smallest singular value of the arm's Jacobian at the camera, in the configured length unit (eq. 16's s_n)."""
-    J = np.array(arm.jacobian_base(q_rad, np.asarray(cfg.hand_eye.xyz_m, dtype=float)), dtype=float)
-    J[:3] *= cfg.singularity.length_scale
+def camera_sigma_min(arm, p_ee_cam_m: Array, q_rad: Array, length_scale: float) -> float:
+    """Smallest singular value of the arm's Jacobian at the camera point (flange frame), its linear rows
+    in the Jacobian's length unit (eq. 16's s_n)."""
+    J = np.array(arm.jacobian_base(q_rad, np.asarray(p_ee_cam_m, dtype=float)), dtype=float)
+    J[:3] *= length_scale
     return float(np.linalg.svd(J, compute_uv=False)[-1])
 
 

@@ -27,7 +27,7 @@ from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
 from fruitservo.estimation.size import FruitSize, measure_size
-from fruitservo.geometry import Array, T_from_xyz_rpy
+from fruitservo.geometry import Array, T_from_xyz_rpy, transform_point
 from fruitservo.robot.arm import Arm
 from fruitservo.robot.reach import Reach, goal_pose
 
@@ -119,6 +119,11 @@ class _Supervision:
     lateral_stall_count: int = 0
     status: Status = Status.RUNNING
     detail: str = ""
+
+
+def _seen_in_base(T_base_cam: Array, du_px: float, dv_px: float, z_m: float, f_px: float) -> Array:
+    """The point seen at (du, dv) px from the principal point at depth ``z_m``, in the base frame, m."""
+    return transform_point(T_base_cam, np.array([du_px * z_m / f_px, dv_px * z_m / f_px, z_m]))
 
 
 class Servo:
@@ -217,31 +222,23 @@ class Servo:
             if not self._reach.reachable:
                 status = Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE
                 return self._brake(t_s, status, self._reach.reason)
-            blocked = [why for radius in self._plausible_radii()
+            blocked = [why for radius in self.cfg.depth.plausible_radii_m
                        if (why := self._rehearse(q, self._fruit_base(seen, T_base_cam, radius), radius))]
             if len(blocked) >= 2:  # most plausible sizes of the fruit lead into a limit
                 return self._brake(t_s, Status.BLOCKED, blocked[0])
         return self._servo(seen, laser_range_m, t_s, q, T_base_cam, J)
 
-    def _plausible_radii(self) -> tuple[float, float, float]:
-        """The fruit's radius as the prior has it: r_a, and r_a -+ 2 sigma (the fruit may be smaller or larger)."""
-        dep = self.cfg.depth
-        return (dep.fruit_radius_m, dep.fruit_radius_m - 2 * dep.radius_prior_sigma_m,
-                dep.fruit_radius_m + 2 * dep.radius_prior_sigma_m)
-
     def _fruit_base(self, seen: ObservationCheck, T_base_cam: Array, radius_m: float) -> Array:
         """Where a sighting puts a fruit of ``radius_m`` (eq. 7 for its depth), in the base frame, m."""
         cam = self.cfg.camera
-        z = radius_depth(seen.r_px, cam.f_px, radius_m)
-        fruit_cam = np.array([(seen.u_px - cam.u0_px) * z / cam.f_px, (seen.v_px - cam.v0_px) * z / cam.f_px, z])
-        return T_base_cam[:3, :3] @ fruit_cam + T_base_cam[:3, 3]
+        return _seen_in_base(T_base_cam, seen.u_px - cam.u0_px, seen.v_px - cam.v0_px,
+                             radius_depth(seen.r_px, cam.f_px, radius_m), cam.f_px)
 
     def _decide_reach(self, seen: ObservationCheck, q: Array, T_base_cam: Array) -> Reach:
         """Whether any allowed pose puts the camera at the goal, for the fruit where its first sighting
         puts it with any plausible radius: unreachable only when none does."""
-        lim, ns = self.cfg.limits, self.cfg.null_space
-        max_drift = lim.reach_drift_rad if ns.enabled else lim.fixed_drift_rad
-        places = [self._fruit_base(seen, T_base_cam, radius) for radius in self._plausible_radii()]
+        lim, max_drift = self.cfg.limits, self.cfg.reach_drift_rad
+        places = [self._fruit_base(seen, T_base_cam, radius) for radius in self.cfg.depth.plausible_radii_m]
         decisions = []
         for fruit_base in places:
             reach = goal_pose(self.arm, self.T_ee_cam, q, fruit_base, self.cfg.control.z_star_m, lim.reach_margin_rad,
@@ -272,9 +269,10 @@ class Servo:
         cfg = from_dict({"limits": {"reach_check": False}}, self.cfg)
         model = PointSim(self.arm, cfg, q, fruit_base_m, radius_m, PointSensorNoise(), np.random.default_rng(0))
         rehearsal = Servo(self.arm, cfg)
-        run_trial(model, rehearsal, max_cycles=int(cfg.limits.max_duration_s / cfg.control.period_s) + 1, settle_cycles=0)
+        record = run_trial(model, rehearsal, max_cycles=int(cfg.limits.max_duration_s / cfg.control.period_s) + 1,
+                           settle_cycles=0)
         if rehearsal.status is Status.LIMIT:
-            return f"the path to the goal would stop at a joint limit ({rehearsal._sup.detail})"
+            return f"the path to the goal would stop at a joint limit ({record.telemetry[-1].detail})"
         return ""
 
     def _not_seen(self, t_s: float, why: str) -> tuple[Array, Telemetry]:
@@ -330,9 +328,7 @@ class Servo:
         if obs is not None:
             self._sup.t_last_seen_s = t_s
             self._sup.last_e_px = e
-            z_here = plan.z_m + lead
-            fruit_cam = np.array([du * z_here / cam.f_px, dv * z_here / cam.f_px, z_here])
-            self._fruit_base_m = T_base_cam[:3, :3] @ fruit_cam + T_base_cam[:3, 3]
+            self._fruit_base_m = _seen_in_base(T_base_cam, du, dv, plan.z_m + lead, cam.f_px)
         record = dict(
             stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=r_px, z_radius_m=z_radius,
             z_laser_raw_m=z_laser_raw, z_laser_m=NAN if z_filtered is None else z_filtered,
@@ -411,14 +407,14 @@ class Servo:
 
     def _measure_size(self, obs: ObservationCheck, du: float, dv: float, laser_range_m: object, T_base_cam: Array) -> None:
         """One radius measurement from the image radius and the laser, when both see the whole fruit:
-        the spot well inside its outline (by the radius depth, the beam within BEAM_INSIDE of the radius
-        from the centre), a good fit of an outline inside the image, a valid range. The range is taken
+        a good fit of an outline inside the image, a valid range, and the spot within BEAM_INSIDE of the
+        radius from the centre (by the radius depth first, then on the solved sphere). The range is taken
         back to when the image was taken (the camera's own advance since)."""
         cam, dep = self.cfg.camera, self.cfg.depth
         range_m = real_number(laser_range_m)
         if range_m is None or not dep.laser_min_m <= range_m <= dep.laser_max_m:
             return
-        radius = self.fruit_radius_m
+        radius = self.fruit_radius_m  # a first, cheap look with the radius depth before solving for the sphere
         z_guess = cam.f_px * radius / obs.r_px
         ox, oy = dep.laser_offset_m
         if (du * z_guess / cam.f_px - ox) ** 2 + (dv * z_guess / cam.f_px - oy) ** 2 > (BEAM_INSIDE * radius) ** 2:

@@ -60,7 +60,7 @@ def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fr
     lim, dep = cfg.limits, cfg.depth
     T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
     lo, hi = arm.limits.q_min_rad + lim.reach_margin_rad, arm.limits.q_max_rad - lim.reach_margin_rad
-    max_drift = lim.reach_drift_rad if cfg.null_space.enabled else lim.fixed_drift_rad
+    max_drift = cfg.reach_drift_rad
     T0 = arm.T_base_ee(q0) @ T_ee_cam
     R0, p0 = T0[:3, :3], T0[:3, 3]
     sighting = R0.T @ (fruit_base - p0)
@@ -72,14 +72,13 @@ def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fr
         drift = float(np.linalg.norm(orientation_drift(R0, T[:3, :3])))
         return np.r_[cam - goal, 0.1 * max(0.0, drift - max_drift)]
 
-    for radius in (dep.fruit_radius_m, dep.fruit_radius_m - 2 * dep.radius_prior_sigma_m,
-                   dep.fruit_radius_m + 2 * dep.radius_prior_sigma_m):
+    for radius in dep.plausible_radii_m:
         target = p0 + R0 @ (sighting * radius / true_radius_m)
         for start in [np.clip(q0, lo, hi)] + [rng.uniform(lo, hi) for _ in range(AUDIT_STARTS)]:
             sol = least_squares(residual, start, bounds=(lo, hi), args=(target,), xtol=1e-10, ftol=1e-10, max_nfev=400)
             r = residual(sol.x, target)
             if (np.linalg.norm(r[:3]) < AUDIT_TOLERANCE_M and r[3] == 0.0
-                    and camera_sigma_min(arm, cfg, sol.x) >= lim.reach_min_sigma):
+                    and camera_sigma_min(arm, T_ee_cam[:3, 3], sol.x, cfg.singularity.length_scale) >= lim.reach_min_sigma):
                 return True
     return False
 

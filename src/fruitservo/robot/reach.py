@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fruitservo.control.dls import camera_sigma_min
 from fruitservo.control.nullspace import null_space_projector, orientation_drift
 from fruitservo.geometry import Array, skew
 from fruitservo.robot.arm import Arm
@@ -81,9 +82,7 @@ def _first_goal(arm: Arm, T_ee_cam: Array, starts: list[Array], fruit_base_m: Ar
             continue
         T = arm.T_base_ee(q) @ T_ee_cam
         drift = float(np.linalg.norm(orientation_drift(R_start, T[:3, :3])))
-        J = np.array(arm.jacobian_base(q, T_ee_cam[:3, 3]))
-        J[:3] *= length_scale
-        sigma = float(np.linalg.svd(J, compute_uv=False)[-1])
+        sigma = camera_sigma_min(arm, T_ee_cam[:3, 3], q, length_scale)
         if drift > max_drift_rad:
             best = Reach(False, f"the goal needs the camera turned {np.degrees(drift):.0f} deg from its start "
                                 f"(allowed {np.degrees(max_drift_rad):.0f})", q, drift)
