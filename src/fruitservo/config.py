@@ -233,6 +233,8 @@ class LimitParams(_Validated):
 
     joint_speed_fraction: float = _p(1.0, FRACTION, "share of the arm's joint speed limits the servo may use")
     joint_accel_rad_s2: float = _p(6.0, POSITIVE, "joint acceleration limit, rad/s^2 (all joints)")
+    joint_jerk_rad_s3: float = _p(60.0, POSITIVE, "joint jerk limit of planned joint moves, rad/s^3 (all joints; "
+                                  "JAKA publishes speeds only: full acceleration in 0.1 s)")
     joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
     lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
     max_duration_s: float = _p(15.0, POSITIVE, "a servo run longer than this times out, s")
@@ -245,6 +247,10 @@ class LimitParams(_Validated):
                                 "on (null_space.max_drift_rad above it leaves the path room), rad")
     reach_margin_rad: float = _p(0.15, NON_NEGATIVE, "a reachable goal keeps every joint this far inside its limits "
                                  "(room to arrive at speed and brake), rad")
+    reposition: bool = _p(True, None, "when the servo's own path is blocked, first move the joints to a viewing pose "
+                          "in the goal's configuration (else: blocked)")
+    reposition_standoff_m: float = _p(0.25, POSITIVE, "the viewing pose sees the fruit on its optical axis this far "
+                                      "away, m")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -342,6 +348,9 @@ class FruitservoConfig:
             raise ConfigError("depth.laser_offset_m", list(dep.laser_offset_m),
                               f"closer to the optical axis than depth.fruit_radius_m = {dep.fruit_radius_m:g} "
                               "(else the beam misses a centred fruit)")
+        if lim.reposition_standoff_m <= ctl.z_star_m:
+            raise ConfigError("limits.reposition_standoff_m", lim.reposition_standoff_m,
+                              f"farther than control.z_star_m = {ctl.z_star_m:g} m (the servo finishes from there)")
         for key, value in (("depth.laser_timeout_s", dep.laser_timeout_s), ("limits.lost_timeout_s", lim.lost_timeout_s),
                            ("limits.max_duration_s", lim.max_duration_s)):
             if value < ctl.period_s:

@@ -70,3 +70,10 @@ def skew(w: ArrayLike) -> Array:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+
+
+def rot_about(axis: ArrayLike, angle_rad: float) -> Array:
+    """Rotation by ``angle_rad`` about the unit vector ``axis`` (SO(3) exponential, Pinocchio's exp3)."""
+    import pinocchio as pin
+
+    return np.asarray(pin.exp3(np.asarray(axis, dtype=float) * angle_rad))

@@ -6,7 +6,7 @@ import pytest
 
 from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.control.nullspace import (
-    feature_interaction, feature_jacobian, orientation_drift, secondary_joint_velocity, with_joints_locked,
+    feature_interaction, feature_jacobian, orientation_drift, secondary_joint_velocity, prioritized_joint_velocity,
 )
 from fruitservo.control.servo import Servo, Status
 from fruitservo.geometry import T_from_xyz_rpy
@@ -66,7 +66,7 @@ def test_a_locked_joint_stays_still_and_the_features_move_as_before(jaka):
         qd = rng.normal(0, 0.5, 6)
         locked = np.zeros(6, dtype=bool)
         locked[rng.integers(6)] = True
-        out = with_joints_locked(A, J[3:], qd, locked, 1e-6)
+        out = prioritized_joint_velocity(A, J[3:], A @ qd, ~locked, 1e-6)
         assert np.all(out[locked] == 0.0)
         assert np.allclose(A @ out, A @ qd, atol=1e-6 * max(1.0, float(np.linalg.norm(A @ qd))))
 

@@ -62,27 +62,33 @@ def joints_to_lock(q_rad: Array, qd_rad_s: Array, q_min_rad: Array, q_max_rad: A
     return ((qd_rad_s < 0.0) & (stop_at < q_min_rad + zone_rad)) | ((qd_rad_s > 0.0) & (stop_at > q_max_rad - zone_rad))
 
 
-def with_joints_locked(A: Array, J_w: Array, qd_rad_s: Array, locked: Array, damping: float) -> Array:
-    """The same feature rates as ``qd_rad_s`` gives, without moving the ``locked`` joints, rad/s.
+def prioritized_joint_velocity(A: Array, J_w: Array, feature_rate: Array, free: Array, damping: float) -> Array:
+    """Joint speeds of the ``free`` joints (the others still) that give ``feature_rate``, and in what that
+    leaves free turn the camera as little as possible, rad/s.
 
-    Task priority (Siciliano and Slotine): first the features, A_f qd_f = A qd, with the free joints
-    only; then, in what that leaves free, as little turning of the camera as possible
-    (J_w qd -> 0). The orientation the paper holds fixed gives way before a joint limit does.
+    Task priority (Siciliano and Slotine): first the features, A_f qd_f = s', damped by ``damping``
+    (feature-rate units) where A_f loses rank; then, in A_f's null space P, J_w qd -> 0. Where the
+    arm's Jacobian is full rank and every joint free, this is the joint speed of the twist
+    (v, w = 0) that gives s'; near a wrist singularity, or with joints held, the orientation the
+    paper holds fixed gives way before the features do.
     """
-    free = ~locked
-    if not np.any(locked) or np.count_nonzero(free) < A.shape[0]:
-        return qd_rad_s
-    A_f, J_f = A[:, free], J_w[:, free]
-    qd_f = _damped_pinv(A_f, damping) @ (A @ qd_rad_s)
+    out = np.zeros(A.shape[1])
+    if np.count_nonzero(free) < A.shape[0]:
+        return out
+    rows = np.linalg.norm(A, axis=1)  # pixel and depth rows in different units: equilibrate them first
+    rows[rows == 0.0] = 1.0
+    A_f, J_f = A[:, free] / rows[:, None], J_w[:, free]
+    qd_f = _damped_pinv(A_f, damping) @ (feature_rate / rows)
     P = null_space_projector(A_f)
     qd_f = qd_f + P @ (_damped_pinv(J_f @ P, damping) @ (-(J_f @ qd_f)))
-    out = np.zeros_like(qd_rad_s)
     out[free] = qd_f
     return out
 
 
 def _damped_pinv(M: Array, damping: float) -> Array:
-    return M.T @ np.linalg.inv(M @ M.T + damping * damping * np.eye(M.shape[0]))
+    """M^T (M M^T + (d s_max)^2 I)^-1: the damping ``d`` is a share of M's largest singular value."""
+    scale = damping * float(np.linalg.norm(M, 2))
+    return M.T @ np.linalg.inv(M @ M.T + scale * scale * np.eye(M.shape[0]))
 
 
 def orientation_drift(R_start: Array, R_now: Array) -> Array:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,15 +22,17 @@ from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_v
 from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity, retreat_speed
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
 from fruitservo.control.nullspace import (
-    feature_jacobian, joints_to_lock, orientation_drift, secondary_joint_velocity, with_joints_locked,
+    feature_jacobian, joints_to_lock, orientation_drift, prioritized_joint_velocity,
+    secondary_joint_velocity,
 )
+from fruitservo.control.reposition import JointMove, plan_joint_move
 from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
 from fruitservo.estimation.size import FruitSize, measure_size
-from fruitservo.geometry import Array, T_from_xyz_rpy, transform_point
+from fruitservo.geometry import Array, T_from_xyz_rpy, rot_about, transform_point
 from fruitservo.robot.arm import Arm
-from fruitservo.robot.reach import Reach, goal_pose
+from fruitservo.robot.reach import Reach, goal_pose, view_pose
 
 NAN = math.nan
 POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an image was taken
@@ -38,7 +41,7 @@ HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the 
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
-LOCK_DAMPING = 1e-3  # damping of the task-priority solve with joints locked (feature-rate units)
+PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of the feature Jacobian's largest singular value
 
 
 class Status(enum.StrEnum):
@@ -150,6 +153,7 @@ class Servo:
         self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
         self._reach: Reach | None = None  # the reachability decision, taken at the first sighting
         self._fruit_base_m: Array | None = None  # fruit centre where it was last seen, base frame: dead reckoning
+        self._move: JointMove | None = None  # the joint move to a viewing pose under way, if any
 
     @property
     def status(self) -> Status:
@@ -208,6 +212,10 @@ class Servo:
         joint = self._joint_near_limit(q)
         if joint is not None:
             return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin")
+        if self._move is not None:
+            if not self._move.done(t_s):
+                return self._follow_move(t_s)
+            self._end_move(t_s, T_base_cam)
         cam = self.cfg.camera
         seen = None if observation is None else check_observation(observation, cam.width_px, cam.height_px, cam.f_px)
         if seen is None or not seen.ok:
@@ -215,18 +223,96 @@ class Servo:
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
             return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
         if self._reach is None and self.cfg.limits.reach_check:
-            try:
-                self._reach = self._decide_reach(seen, q, T_base_cam)
-            except np.linalg.LinAlgError as exc:  # a numerical failure must not end the process
-                self._reach = Reach(False, f"the reachability search failed ({exc}): not moving")
-            if not self._reach.reachable:
-                status = Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE
-                return self._brake(t_s, status, self._reach.reason)
-            blocked = [why for radius in self.cfg.depth.plausible_radii_m
-                       if (why := self._rehearse(q, self._fruit_base(seen, T_base_cam, radius), radius))]
-            if len(blocked) >= 2:  # most plausible sizes of the fruit lead into a limit
-                return self._brake(t_s, Status.BLOCKED, blocked[0])
+            refusal = self._first_sighting(seen, q, T_base_cam, t_s)
+            if refusal is not None:
+                return self._brake(t_s, *refusal)
+            if self._move is not None:
+                return self._follow_move(t_s)
         return self._servo(seen, laser_range_m, t_s, q, T_base_cam, J)
+
+    def _first_sighting(self, seen: ObservationCheck, q: Array, T_base_cam: Array, t_s: float) -> tuple[Status, str] | None:
+        """Before moving: None when the servo may go (straight on, or after the joint move it planned to a
+        viewing pose), else why not (``UNREACHABLE`` or ``BLOCKED``). The straight path is kept when the
+        rehearsal gets there for every plausible radius; a viewing pose that does is preferred to a
+        straight path that fails for one of them."""
+        try:
+            self._reach = self._decide_reach(seen, q, T_base_cam)
+        except np.linalg.LinAlgError as exc:  # a numerical failure must not end the process
+            self._reach = Reach(False, f"the reachability search failed ({exc}): not moving")
+        reposition = self.cfg.limits.reposition
+        if not self._reach.reachable:
+            self._move = self._plan_reposition(seen, q, T_base_cam, t_s, 1) if reposition else None
+            if self._move is None:
+                return (Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE), self._reach.reason
+            return None
+        blocked = self._blocked_paths(q, seen, T_base_cam)
+        if blocked and reposition:
+            self._move = self._plan_reposition(seen, q, T_base_cam, t_s, 0 if len(blocked) == 1 else 1)
+        if self._move is None and len(blocked) >= 2:  # most plausible sizes of the fruit lead into a limit
+            return Status.BLOCKED, blocked[0]
+        return None
+
+    def _blocked_paths(self, q_from: Array, seen: ObservationCheck, T_base_cam: Array) -> list[str]:
+        """For each plausible radius of the fruit seen from ``T_base_cam``: why the servo's path from
+        ``q_from`` would not get there (none: an empty list)."""
+        return [why for radius in self.cfg.depth.plausible_radii_m
+                if (why := self._rehearse(q_from, self._fruit_base(seen, T_base_cam, radius), radius))]
+
+    def _plan_reposition(self, seen: ObservationCheck, q: Array, T_base_cam: Array, t_s: float,
+                         tolerated: int) -> JointMove | None:
+        """A joint move to a viewing pose (``limits.reposition``) from which the servo's path gets to the goal
+        (rehearsed for each plausible radius, failing for at most ``tolerated`` of them; the first that
+        fails for none is taken), or None when no candidate does. The candidates: the camera on the fruit's
+        line of sight at the standoff from its nearest plausible place (the fruit straight ahead whatever
+        its size), as the goal's roll and turned half a turn; then the goal pose itself backed off along
+        its optical axis (the servo's path from there is the goal's)."""
+        lim, reach = self.cfg.limits, self._reach
+        if reach is None or reach.q_goal_rad is None:
+            return None
+        chosen, fewest = None, tolerated + 1
+        for view in self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad):
+            if not view.reachable or view.q_goal_rad is None:
+                continue
+            failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
+            if failures < fewest:
+                chosen, fewest = view.q_goal_rad, failures
+            if fewest == 0:
+                break
+        if chosen is None:
+            return None
+        self._reach = Reach(True, "", reach.q_goal_rad, reach.drift_rad)
+        return plan_joint_move(q, self._qd, chosen, self._qd_max, lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3, t_s)
+
+    def _viewing_poses(self, seen: ObservationCheck, q: Array, T_base_cam: Array, q_goal: Array) -> Iterator[Reach]:
+        """The candidate viewing poses of ``_plan_reposition``, searched one at a time as they are asked for."""
+        lim, length_scale = self.cfg.limits, self.cfg.singularity.length_scale
+        near, middle, far = (self._fruit_base(seen, T_base_cam, radius) for radius in sorted(self.cfg.depth.plausible_radii_m))
+        axis = (far - near) / np.linalg.norm(far - near)
+        R_goal = (self.arm.T_base_ee(q_goal) @ self.T_ee_cam)[:3, :3]
+        for roll in (0.0, math.pi):
+            yield view_pose(self.arm, self.T_ee_cam, [q, q_goal], near, far, lim.reposition_standoff_m,
+                            rot_about(axis, roll) @ R_goal, lim.reach_margin_rad, lim.reach_min_sigma, length_scale)
+        yield goal_pose(self.arm, self.T_ee_cam, q_goal, middle, lim.reposition_standoff_m, lim.reach_margin_rad,
+                        self.cfg.reach_drift_rad, lim.reach_min_sigma, length_scale)
+
+    def _follow_move(self, t_s: float) -> tuple[Array, Telemetry]:
+        """One cycle of the joint move to the viewing pose: its speed, inside the same limits as every command."""
+        assert self._move is not None
+        ctl = self.cfg.control
+        wanted = self._move.command(t_s, ctl.actuation_delay_cycles * ctl.period_s)
+        self._qd = limit_joint_velocity(wanted, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
+        left = self._move.duration_s - (t_s - self._move.t0_s)
+        return self._qd.copy(), Telemetry(t_s, Status.RUNNING, f"moving to a viewing pose, {left:.2f} s left",
+                                          stage=Stage.REPOSITION, qd_rad_s=tuple(self._qd), radius_m=self.fruit_radius_m,
+                                          radius_sigma_m=self.fruit_radius_sigma_m)
+
+    def _end_move(self, t_s: float, T_base_cam: Array) -> None:
+        """At the viewing pose the servo starts afresh: the orientation drift counts from here, and the fruit
+        has ``lost_timeout_s`` to show up."""
+        self._move = None
+        self._R_start = T_base_cam[:3, :3].copy()
+        self._sup.t_last_seen_s = t_s
+        self._memory = _ErrorMemory()
 
     def _fruit_base(self, seen: ObservationCheck, T_base_cam: Array, radius_m: float) -> Array:
         """Where a sighting puts a fruit of ``radius_m`` (eq. 7 for its depth), in the base frame, m."""
@@ -262,7 +348,7 @@ class Servo:
 
     def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:
         """Run this pick on the arm model first (point engine, ideal sensors, the fruit where it was first
-        seen): why its path would stop at a joint limit, or '' when it gets there."""
+        seen): why its path would not get there (a joint limit, the fruit out of view), or '' when it does."""
         from fruitservo.loop import run_trial
         from fruitservo.sim.point import PointSensorNoise, PointSim
 
@@ -273,6 +359,8 @@ class Servo:
                            settle_cycles=0)
         if rehearsal.status is Status.LIMIT:
             return f"the path to the goal would stop at a joint limit ({record.telemetry[-1].detail})"
+        if rehearsal.status is Status.TARGET_LOST:
+            return f"the path to the goal would lose the fruit from view ({record.telemetry[-1].detail})"
         return ""
 
     def _not_seen(self, t_s: float, why: str) -> tuple[Array, Telemetry]:
@@ -375,7 +463,7 @@ class Servo:
             locked = (joints_to_lock(q, qd_wanted, lim.q_min_rad, lim.q_max_rad, accel, zone)
                       | (moving_in & joints_to_lock(q, self._qd, lim.q_min_rad, lim.q_max_rad, accel, zone)))
             if np.any(locked) and float(np.linalg.norm(drift)) < ns.max_drift_rad:
-                qd_wanted = with_joints_locked(A, J[3:], qd_wanted, locked, LOCK_DAMPING)
+                qd_wanted = prioritized_joint_velocity(A, J[3:], A @ qd_wanted, ~locked, PRIORITY_DAMPING)
         qd = limit_joint_velocity(qd_wanted, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
         if not np.all(np.isfinite(qd)):
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)

@@ -26,6 +26,7 @@ class Stage(enum.StrEnum):
     ALIGN = "align"            # e > delta_n (continuous) or e > delta_m (the others)
     TRANSITION = "transition"  # delta_m <= e <= delta_n, continuous variant only
     APPROACH = "approach"      # e < delta_m
+    REPOSITION = "reposition"  # our addition: a joint move to a viewing pose before the servo proper starts
 
 
 @dataclass(frozen=True, slots=True)

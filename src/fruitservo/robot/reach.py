@@ -77,7 +77,8 @@ def _first_goal(arm: Arm, T_ee_cam: Array, starts: list[Array], fruit_base_m: Ar
     """The first allowed goal pose found from ``starts``, else the reason the last solution failed."""
     best = Reach(False, "no joint angles inside the limits put the fruit on the optical axis at z*")
     for start in starts:
-        q = _solve(arm, T_ee_cam, np.clip(start, lo, hi), fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad)
+        q = _solve(arm, T_ee_cam, np.clip(start, lo, hi), fruit_base_m, np.array([0.0, 0.0, z_star_m]), lo, hi, R_start,
+                   max_drift_rad)
         if q is None:
             continue
         T = arm.T_base_ee(q) @ T_ee_cam
@@ -93,20 +94,54 @@ def _first_goal(arm: Arm, T_ee_cam: Array, starts: list[Array], fruit_base_m: Ar
     return best
 
 
-def _solve(arm: Arm, T_ee_cam: Array, q: Array, fruit_base_m: Array, z_star_m: float, lo: Array, hi: Array,
-           R_start: Array, max_drift_rad: float) -> Array | None:
-    """Damped Gauss-Newton on the three feature equations while the null space turns the camera back
-    towards ``R_start``: the first solution within ``max_drift_rad``, else the least-turned one found."""
-    target = np.array([0.0, 0.0, z_star_m])
+def view_pose(arm: Arm, T_ee_cam: Array, q_starts: list[Array], near_m: Array, far_m: Array, standoff_m: float,
+              R_ref: Array, margin_rad: float, min_sigma: float, length_scale: float) -> Reach:
+    """Joint angles that put the camera on the line from ``far_m`` through ``near_m`` (base frame, m), looking
+    along it, ``standoff_m`` short of ``near_m``: whatever its depth on that line of sight, the fruit is then
+    straight ahead. The roll about the line is left to the null space, which draws it towards ``R_ref``.
+    The search starts from each of ``q_starts`` in turn."""
+    lim = arm.limits
+    lo, hi = lim.q_min_rad + margin_rad, lim.q_max_rad - margin_rad
+    points = np.array([near_m, far_m], dtype=float)
+    if not np.all(np.isfinite(points)):
+        return Reach(False, "the line of sight is not finite")
+    targets = np.array([[0.0, 0.0, standoff_m], [0.0, 0.0, 0.0]])
+    best = Reach(False, "no joint angles inside the limits look along the line of sight at the standoff")
+    for start in q_starts:
+        # five equations: the near point at (0, 0, standoff), the far one anywhere on the optical axis
+        q = _solve(arm, T_ee_cam, np.clip(start, lo, hi), points, targets, lo, hi, R_ref, 0.0, rows=np.arange(5))
+        if q is None or _seen_from(arm, T_ee_cam, q, far_m)[2] <= standoff_m:
+            continue
+        sigma = camera_sigma_min(arm, T_ee_cam[:3, 3], q, length_scale)
+        if sigma >= min_sigma:
+            return Reach(True, "", q)
+        best = Reach(False, f"the viewing pose is at the edge of the arm's reach (smallest singular value {sigma:.3f})", q)
+    return best
+
+
+def _seen_from(arm: Arm, T_ee_cam: Array, q: Array, point_base_m: Array) -> Array:
+    """A point of the base frame in the camera frame at joint angles ``q``, m."""
+    T = arm.T_base_ee(q) @ T_ee_cam
+    return T[:3, :3].T @ (point_base_m - T[:3, 3])
+
+
+def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_cam_m: Array, lo: Array, hi: Array,
+           R_start: Array, max_drift_rad: float, rows: Array | None = None) -> Array | None:
+    """Damped Gauss-Newton on the feature equations (each point of ``points_base_m``, k x 3 or 3, at its
+    place in ``targets_cam_m`` in the camera frame; only the coordinates ``rows`` of the stacked k x 3
+    when given) while the null space turns the camera back towards ``R_start``: the first solution
+    within ``max_drift_rad``, else the least-turned one found."""
+    points, targets = np.atleast_2d(points_base_m), np.atleast_2d(targets_cam_m)
+    rows = np.arange(points.size) if rows is None else rows
     best, best_drift = None, np.inf
     for _ in range(IK_ITERATIONS):
         T_ee, J = arm.kinematics(q, T_ee_cam[:3, 3])
         T = T_ee @ T_ee_cam
         R, p = T[:3, :3], T[:3, 3]
-        fruit_cam = R.T @ (fruit_base_m - p)
-        residual = fruit_cam - target
+        seen = (points - p) @ R  # each point in the camera frame (rows R^T (x - p))
+        residual = (seen - targets).ravel()[rows]
         drift = orientation_drift(R_start, R)
-        if np.linalg.norm(residual) < IK_TOLERANCE_M:
+        if np.max(np.abs(residual)) < IK_TOLERANCE_M:
             angle = float(np.linalg.norm(drift))
             if angle <= max_drift_rad:
                 return q
@@ -114,8 +149,8 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, fruit_base_m: Array, z_star_m: f
                 best, best_drift = q, angle
             elif best is not None:
                 return best  # converged and turning back no further
-        A = skew(fruit_cam) @ R.T @ J[3:] - R.T @ J[:3]  # d(fruit_cam)/dq
-        step = A.T @ np.linalg.solve(A @ A.T + IK_DAMPING_M2 * np.eye(3), -residual)
+        A = np.vstack([skew(x) @ R.T @ J[3:] - R.T @ J[:3] for x in seen])[rows]  # d(points in the camera frame)/dq
+        step = A.T @ np.linalg.solve(A @ A.T + IK_DAMPING_M2 * np.eye(A.shape[0]), -residual)
         step = step - IK_ORIENTATION_GAIN * (null_space_projector(A) @ (J[3:].T @ drift))
         largest = float(np.max(np.abs(step)))
         if largest > IK_STEP_RAD:

@@ -1,0 +1,69 @@
+"""A jerk-limited joint move to a better viewing pose, for a pick the servo's own path cannot make (our addition).
+
+Image-based servoing moves the camera along a nearly straight path from wherever it starts; from
+some starts that path runs a wrist joint into its limit, or the goal exists only in another
+inverse-kinematics branch that a continuous servo cannot switch to. A harvester then does what a
+person would: it first moves the arm, in joint space, to a viewing pose from which the fruit is
+straight ahead at a standoff, in the branch where the goal lies, and servoes from there.
+
+The viewing pose is the goal pose found by the reachability check, backed off along its line of
+sight: the camera sees the fruit (where its first sighting put it) on its optical axis at the
+standoff, with the goal's orientation. The move is a time-optimal trajectory under the joints'
+speed, acceleration and jerk limits, from the arm's current speed to rest (Ruckig); its speeds are
+sent as they are (no position feedback, which would add jerk): where it ends a little off, the
+servo that takes over from there does not mind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
+
+from fruitservo.geometry import Array
+
+@dataclass(frozen=True, slots=True)
+class JointMove:
+    """A planned joint trajectory started at ``t0_s``; ``command`` gives the speed to send at a time."""
+
+    trajectory: Trajectory
+    t0_s: float
+    q_target_rad: Array
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.trajectory.duration)
+
+    def done(self, t_s: float) -> bool:
+        return t_s - self.t0_s >= self.duration_s
+
+    def command(self, t_s: float, lead_s: float) -> Array:
+        """Joint speed for the cycle at ``t_s``: the trajectory's speed when the command acts, ``lead_s``
+        later, rad/s."""
+        tau = min(self.duration_s, max(0.0, t_s - self.t0_s + lead_s))
+        _, velocity, _ = self.trajectory.at_time(tau)
+        return np.asarray(velocity)
+
+
+def plan_joint_move(q_rad: Array, qd_rad_s: Array, q_target_rad: Array, qd_max_rad_s: Array, accel_rad_s2: float,
+                    jerk_rad_s3: float, t0_s: float) -> JointMove | None:
+    """Time-optimal move from (q, qd, no acceleration) to rest at ``q_target_rad``; None if Ruckig finds none."""
+    n = q_rad.size
+    inp = InputParameter(n)
+    inp.current_position = list(q_rad)
+    inp.current_velocity = list(np.clip(qd_rad_s, -qd_max_rad_s, qd_max_rad_s))
+    inp.current_acceleration = [0.0] * n
+    inp.target_position = list(q_target_rad)
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = list(qd_max_rad_s)
+    inp.max_acceleration = [accel_rad_s2] * n
+    inp.max_jerk = [jerk_rad_s3] * n
+    trajectory = Trajectory(n)
+    try:
+        if Ruckig(n).calculate(inp, trajectory) not in (Result.Working, Result.Finished):
+            return None
+    except RuckigError:  # input Ruckig refuses (a limit of zero, a non-finite value)
+        return None
+    return JointMove(trajectory, t0_s, np.array(q_target_rad, dtype=float))

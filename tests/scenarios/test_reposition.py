@@ -1,0 +1,87 @@
+"""A pick whose straight servo path is blocked: a jerk-limited joint move to a viewing pose first, then the
+servo from there; and the parts of it (the Ruckig move, the viewing pose) on their own."""
+
+import numpy as np
+import pytest
+
+from fruitservo.config import FruitservoConfig, from_dict
+from fruitservo.control.reposition import plan_joint_move
+from fruitservo.control.servo import Servo, Status
+from fruitservo.control.stages import Stage
+from fruitservo.geometry import T_from_xyz_rpy, transform_point
+from fruitservo.loop import run_trial
+from fruitservo.robot.reach import view_pose
+from fruitservo.sim.scenarios import PAPER_START_Q_DEG, point_scenario
+
+CFG = FruitservoConfig()
+T_EE_CAM = T_from_xyz_rpy(CFG.hand_eye.xyz_m, CFG.hand_eye.rpy_rad)
+BLOCKED_SEED = 4  # a wide pick whose straight path the rehearsal finds blocked (checked below)
+
+
+def _run(arm, cfg, seed):
+    scenario = point_scenario("wide", arm, cfg, seed, randomize=True)
+    servo = Servo(arm, cfg)
+    return servo, run_trial(scenario.point_sim(arm, cfg), servo), scenario
+
+
+def test_a_blocked_pick_moves_to_a_viewing_pose_and_is_then_reached(jaka):
+    off = from_dict({"limits": {"reposition": False}}, CFG)
+    servo, record, scenario = _run(jaka, off, BLOCKED_SEED)
+    assert servo.status is Status.BLOCKED  # the straight path does not get there
+    assert np.array_equal(record.q_rad[-1], scenario.q0_rad)
+
+    servo, record, _ = _run(jaka, CFG, BLOCKED_SEED)
+    stages = [t.stage for t in record.telemetry]
+    assert stages[0] is Stage.REPOSITION and Stage.APPROACH in stages
+    assert servo.status is Status.REACHED
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
+
+
+def test_the_joint_move_keeps_inside_the_speed_acceleration_and_jerk_limits(jaka):
+    servo, record, _ = _run(jaka, CFG, BLOCKED_SEED)
+    dt, lim = CFG.control.period_s, CFG.limits
+    qd = np.array([t.qd_rad_s for t in record.telemetry if t.stage is Stage.REPOSITION])
+    assert len(qd) > 5
+    qd = np.vstack([np.zeros(jaka.n_joints), qd])  # from rest
+    accel = np.diff(qd, axis=0) / dt
+    jerk = np.diff(accel, axis=0) / dt
+    assert np.all(np.abs(qd) <= jaka.limits.qd_max_rad_s + 1e-9)
+    assert np.max(np.abs(accel)) <= lim.joint_accel_rad_s2 + 1e-6
+    assert np.max(np.abs(jerk)) <= lim.joint_jerk_rad_s3 + 1e-6
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_planned_move_ends_at_rest_on_its_target(seed):
+    rng = np.random.default_rng(seed)
+    q0, qd0 = rng.uniform(-2, 2, 6), rng.uniform(-1, 1, 6)
+    target = q0 + rng.uniform(-1.5, 1.5, 6)
+    qd_max = np.full(6, 3.0)
+    move = plan_joint_move(q0, qd0, target, qd_max, 6.0, 60.0, t0_s=10.0)
+    assert move is not None and move.duration_s > 0.0
+    dt = 0.001
+    q, t = q0.copy(), 10.0
+    while not move.done(t):
+        qd = move.command(t, 0.0)
+        assert np.all(np.abs(qd) <= qd_max + 1e-9)
+        q, t = q + qd * dt, t + dt
+    assert np.allclose(q, target, atol=0.01)
+    assert np.allclose(move.command(t, 0.0), 0.0, atol=1e-9)
+
+
+def test_a_move_ruckig_cannot_plan_is_refused_not_raised():
+    q = np.zeros(6)
+    assert plan_joint_move(q, q, np.full(6, np.nan), np.full(6, 3.0), 6.0, 60.0, 0.0) is None
+
+
+def test_the_viewing_pose_looks_along_the_line_of_sight(jaka):
+    q0 = np.deg2rad(PAPER_START_Q_DEG)
+    T0 = jaka.T_base_ee(q0) @ T_EE_CAM
+    near, far = transform_point(T0, [0.08, -0.05, 0.30]), transform_point(T0, [0.12, -0.075, 0.45])
+    view = view_pose(jaka, T_EE_CAM, [q0], near, far, 0.2, T0[:3, :3], 0.15, 0.05, 1000.0)
+    assert view.reachable and view.q_goal_rad is not None
+    T = jaka.T_base_ee(view.q_goal_rad) @ T_EE_CAM
+    seen_near, seen_far = (T[:3, :3].T @ (p - T[:3, 3]) for p in (near, far))
+    assert np.allclose(seen_near, [0.0, 0.0, 0.2], atol=5e-4)
+    assert np.allclose(seen_far[:2], 0.0, atol=5e-4) and seen_far[2] > 0.2
+    lim = jaka.limits
+    assert np.all(view.q_goal_rad >= lim.q_min_rad + 0.15 - 1e-9) and np.all(view.q_goal_rad <= lim.q_max_rad - 0.15 + 1e-9)
