@@ -233,8 +233,8 @@ class LimitParams(_Validated):
 
     joint_speed_fraction: float = _p(1.0, FRACTION, "share of the arm's joint speed limits the servo may use")
     joint_accel_rad_s2: float = _p(6.0, POSITIVE, "joint acceleration limit, rad/s^2 (all joints)")
-    joint_jerk_rad_s3: float = _p(60.0, POSITIVE, "joint jerk limit of planned joint moves, rad/s^3 (all joints; "
-                                  "JAKA publishes speeds only: full acceleration in 0.1 s)")
+    joint_jerk_rad_s3: float = _p(150.0, POSITIVE, "joint jerk limit of every command, rad/s^3 (all joints; JAKA "
+                                  "publishes speeds only: full acceleration within one 40 ms cycle)")
     joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
     lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
     max_duration_s: float = _p(15.0, POSITIVE, "a servo run longer than this times out, s")

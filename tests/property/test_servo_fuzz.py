@@ -1,5 +1,7 @@
 """Seeded fuzz of ``Servo.step`` with hostile arguments: it never raises, and every command is finite,
-inside the speed limit, inside one acceleration step of the last one, and never speeds up once stopped."""
+inside the speed limit, inside one acceleration step and one jerk step of the last ones, and once
+stopped it gains no more speed than a jerk-limited brake must (the acceleration it had winds down
+first) and comes to rest in the time such a brake takes."""
 
 from __future__ import annotations
 
@@ -15,7 +17,11 @@ from fruitservo.robot.arm import load_arm
 ARM = load_arm("jaka_zu3")
 CFG = FruitservoConfig()
 QD_MAX = ARM.limits.qd_max_rad_s * CFG.limits.joint_speed_fraction
-STEP_MAX = CFG.limits.joint_accel_rad_s2 * CFG.control.period_s
+DT = CFG.control.period_s
+ACCEL, JERK = CFG.limits.joint_accel_rad_s2, CFG.limits.joint_jerk_rad_s3
+STEP_MAX = ACCEL * DT
+JERK_STEP_MAX = JERK * DT * DT  # the most two successive velocity steps may differ
+BRAKE_GAIN = ACCEL * ACCEL / (2.0 * JERK)  # speed a brake may still gain while its acceleration winds down
 START_Q = np.deg2rad([0.0, 163.8, 56.2, -28.0, 106.5, 0.0])
 
 HOSTILE_NUMBERS = (math.nan, math.inf, -math.inf, 0.0, -0.0, -1.0, 1e-300, 1e300, -1e300, 10**400, True,
@@ -68,26 +74,31 @@ class Hostile:
 def fuzz(seed: int, calls: int) -> dict[str, int]:
     """Run ``calls`` hostile steps on fresh servos (a new pick every 200 calls); count what happened."""
     gen, counts = Hostile(seed), {"calls": 0, "stopped": 0}
-    servo, previous, t, stopped_at = Servo(ARM, CFG), np.zeros(6), 0.0, None
+    servo, previous, step_before, t, stop = Servo(ARM, CFG), np.zeros(6), np.zeros(6), 0.0, None
     q = START_Q.copy()
     for k in range(calls):
         if k % 200 == 0:
             servo.reset()
-            previous, stopped_at, q = np.zeros(6), None, START_Q + gen.rng.normal(0, 0.2, 6)
+            previous, step_before, stop, q = np.zeros(6), np.zeros(6), None, START_Q + gen.rng.normal(0, 0.2, 6)
         stamp, t = gen.time(t)
         qd, tel = servo.step(gen.observation(), gen.laser(), gen.joints(q), stamp)
         counts["calls"] += 1
         assert isinstance(qd, np.ndarray) and qd.shape == (6,) and qd.dtype == float
         assert np.all(np.isfinite(qd)), (k, qd)
         assert np.all(np.abs(qd) <= QD_MAX + 1e-9), (k, qd)
-        assert np.max(np.abs(qd - previous)) <= STEP_MAX + 1e-9, (k, qd, previous)
+        step = qd - previous
+        assert np.max(np.abs(step)) <= STEP_MAX + 1e-9, (k, qd, previous)
+        assert np.max(np.abs(step - step_before)) <= JERK_STEP_MAX + 1e-9, (k, step, step_before)
         assert tel.status is servo.status
         if servo.status is not Status.RUNNING:
-            if stopped_at is None:
-                stopped_at, counts["stopped"] = k, counts["stopped"] + 1
-            assert np.all(np.abs(qd) <= np.abs(previous) + 1e-12), "a stopped servo sped up"
-        q = q + qd * 0.04
-        previous = qd
+            if stop is None:
+                stop, counts["stopped"] = (k, np.abs(previous)), counts["stopped"] + 1
+            assert np.all(np.abs(qd) <= stop[1] + BRAKE_GAIN + 1e-9), "a stopped servo sped up past its brake"
+            cycles_to_rest = (np.max(stop[1]) + BRAKE_GAIN) / STEP_MAX + 2.0 * ACCEL / JERK / DT + 2
+            if k - stop[0] > cycles_to_rest:
+                assert not np.any(qd), "a stopped servo is still moving"
+        q = q + qd * DT
+        previous, step_before = qd, step
     return counts
 
 

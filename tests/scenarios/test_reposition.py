@@ -56,21 +56,21 @@ def test_a_planned_move_ends_at_rest_on_its_target(seed):
     q0, qd0 = rng.uniform(-2, 2, 6), rng.uniform(-1, 1, 6)
     target = q0 + rng.uniform(-1.5, 1.5, 6)
     qd_max = np.full(6, 3.0)
-    move = plan_joint_move(q0, qd0, target, qd_max, 6.0, 60.0, t0_s=10.0)
+    move = plan_joint_move(q0, qd0, np.zeros(6), target, qd_max, 6.0, 60.0)
     assert move is not None and move.duration_s > 0.0
     dt = 0.001
-    q, t = q0.copy(), 10.0
-    while not move.done(t):
-        qd = move.command(t, 0.0)
+    q = q0.copy()
+    while not move.done:
+        qd, _ = move.next_command(dt, 0.0)
         assert np.all(np.abs(qd) <= qd_max + 1e-9)
-        q, t = q + qd * dt, t + dt
+        q = q + qd * dt
     assert np.allclose(q, target, atol=0.01)
-    assert np.allclose(move.command(t, 0.0), 0.0, atol=1e-9)
+    assert np.allclose(move.next_command(dt, 0.0)[0], 0.0, atol=1e-9)
 
 
 def test_a_move_ruckig_cannot_plan_is_refused_not_raised():
     q = np.zeros(6)
-    assert plan_joint_move(q, q, np.full(6, np.nan), np.full(6, 3.0), 6.0, 60.0, 0.0) is None
+    assert plan_joint_move(q, q, q, np.full(6, np.nan), np.full(6, 3.0), 6.0, 60.0) is None
 
 
 def test_the_viewing_pose_looks_along_the_line_of_sight(jaka):

@@ -23,37 +23,38 @@ from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from fruitservo.geometry import Array
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class JointMove:
-    """A planned joint trajectory started at ``t0_s``; ``command`` gives the speed to send at a time."""
+    """A planned joint trajectory and how far along it the commands have got (s)."""
 
     trajectory: Trajectory
-    t0_s: float
     q_target_rad: Array
+    elapsed_s: float = 0.0
 
     @property
     def duration_s(self) -> float:
         return float(self.trajectory.duration)
 
-    def done(self, t_s: float) -> bool:
-        return t_s - self.t0_s >= self.duration_s
+    @property
+    def done(self) -> bool:
+        return self.elapsed_s >= self.duration_s
 
-    def command(self, t_s: float, lead_s: float) -> Array:
-        """Joint speed for the cycle at ``t_s``: the trajectory's speed when the command acts, ``lead_s``
-        later, rad/s."""
-        tau = min(self.duration_s, max(0.0, t_s - self.t0_s + lead_s))
-        _, velocity, _ = self.trajectory.at_time(tau)
-        return np.asarray(velocity)
+    def next_command(self, dt_s: float, lead_s: float) -> tuple[Array, Array]:
+        """The next cycle's joint speed (rad/s) and its rate (rad/s^2), ``dt_s`` further along: the
+        trajectory's when the command acts, ``lead_s`` later."""
+        _, velocity, acceleration = self.trajectory.at_time(min(self.duration_s, self.elapsed_s + lead_s))
+        self.elapsed_s += dt_s
+        return np.asarray(velocity), np.asarray(acceleration)
 
 
-def plan_joint_move(q_rad: Array, qd_rad_s: Array, q_target_rad: Array, qd_max_rad_s: Array, accel_rad_s2: float,
-                    jerk_rad_s3: float, t0_s: float) -> JointMove | None:
-    """Time-optimal move from (q, qd, no acceleration) to rest at ``q_target_rad``; None if Ruckig finds none."""
+def plan_joint_move(q_rad: Array, qd_rad_s: Array, qdd_rad_s2: Array, q_target_rad: Array, qd_max_rad_s: Array,
+                    accel_rad_s2: float, jerk_rad_s3: float) -> JointMove | None:
+    """Time-optimal move from (q, qd, qdd) to rest at ``q_target_rad``; None if Ruckig finds none."""
     n = q_rad.size
     inp = InputParameter(n)
     inp.current_position = list(q_rad)
     inp.current_velocity = list(np.clip(qd_rad_s, -qd_max_rad_s, qd_max_rad_s))
-    inp.current_acceleration = [0.0] * n
+    inp.current_acceleration = list(np.clip(qdd_rad_s2, -accel_rad_s2, accel_rad_s2))
     inp.target_position = list(q_target_rad)
     inp.target_velocity = [0.0] * n
     inp.target_acceleration = [0.0] * n
@@ -66,4 +67,4 @@ def plan_joint_move(q_rad: Array, qd_rad_s: Array, q_target_rad: Array, qd_max_r
             return None
     except RuckigError:  # input Ruckig refuses (a limit of zero, a non-finite value)
         return None
-    return JointMove(trajectory, t0_s, np.array(q_target_rad, dtype=float))
+    return JointMove(trajectory, np.array(q_target_rad, dtype=float))

@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fruitservo.config import FruitservoConfig, from_dict
-from fruitservo.control.dls import decelerate, dls_joint_velocity, limit_joint_velocity
+from fruitservo.control.dls import dls_joint_velocity
 from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity, retreat_speed
+from fruitservo.control.limiter import JointLimiter
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
 from fruitservo.control.nullspace import (
     feature_jacobian, joints_to_lock, orientation_drift, prioritized_joint_velocity,
@@ -137,6 +138,7 @@ class Servo:
         self.method = Method(cfg.control.method)
         self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
         self._qd_max = arm.limits.qd_max_rad_s * cfg.limits.joint_speed_fraction
+        self._limiter = JointLimiter(self._qd_max, cfg.limits.joint_accel_rad_s2, cfg.limits.joint_jerk_rad_s3)
         self.reset()
 
     def reset(self) -> None:
@@ -147,7 +149,7 @@ class Servo:
         self._poses: deque[tuple[float, Array]] = deque(maxlen=POSE_HISTORY)
         self._memory = _ErrorMemory()
         self._sup = _Supervision()
-        self._qd = np.zeros(self.arm.n_joints)
+        self._limiter.reset()
         self._t_prev_s = NAN
         self._T_base_cam_prev: Array | None = None
         self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
@@ -173,7 +175,11 @@ class Servo:
     @property
     def last_command(self) -> Array:
         """The last joint-velocity command, rad/s."""
-        return self._qd.copy()
+        return self._limiter.qd_rad_s
+
+    @property
+    def _qd(self) -> Array:
+        return self._limiter.state.qd_rad_s
 
     def step(
         self, observation: FruitObservation | None, laser_range_m: float | None, q_rad: Array, t_s: float
@@ -213,7 +219,7 @@ class Servo:
         if joint is not None:
             return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin")
         if self._move is not None:
-            if not self._move.done(t_s):
+            if not self._move.done:
                 return self._follow_move(t_s)
             self._end_move(t_s, T_base_cam)
         cam = self.cfg.camera
@@ -223,14 +229,14 @@ class Servo:
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
             return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
         if self._reach is None and self.cfg.limits.reach_check:
-            refusal = self._first_sighting(seen, q, T_base_cam, t_s)
+            refusal = self._first_sighting(seen, q, T_base_cam)
             if refusal is not None:
                 return self._brake(t_s, *refusal)
             if self._move is not None:
                 return self._follow_move(t_s)
         return self._servo(seen, laser_range_m, t_s, q, T_base_cam, J)
 
-    def _first_sighting(self, seen: ObservationCheck, q: Array, T_base_cam: Array, t_s: float) -> tuple[Status, str] | None:
+    def _first_sighting(self, seen: ObservationCheck, q: Array, T_base_cam: Array) -> tuple[Status, str] | None:
         """Before moving: None when the servo may go (straight on, or after the joint move it planned to a
         viewing pose), else why not (``UNREACHABLE`` or ``BLOCKED``). The straight path is kept when the
         rehearsal gets there for every plausible radius; a viewing pose that does is preferred to a
@@ -241,13 +247,13 @@ class Servo:
             self._reach = Reach(False, f"the reachability search failed ({exc}): not moving")
         reposition = self.cfg.limits.reposition
         if not self._reach.reachable:
-            self._move = self._plan_reposition(seen, q, T_base_cam, t_s, 1) if reposition else None
+            self._move = self._plan_reposition(seen, q, T_base_cam, 1) if reposition else None
             if self._move is None:
                 return (Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE), self._reach.reason
             return None
         blocked = self._blocked_paths(q, seen, T_base_cam)
         if blocked and reposition:
-            self._move = self._plan_reposition(seen, q, T_base_cam, t_s, 0 if len(blocked) == 1 else 1)
+            self._move = self._plan_reposition(seen, q, T_base_cam, 0 if len(blocked) == 1 else 1)
         if self._move is None and len(blocked) >= 2:  # most plausible sizes of the fruit lead into a limit
             return Status.BLOCKED, blocked[0]
         return None
@@ -258,14 +264,14 @@ class Servo:
         return [why for radius in self.cfg.depth.plausible_radii_m
                 if (why := self._rehearse(q_from, self._fruit_base(seen, T_base_cam, radius), radius))]
 
-    def _plan_reposition(self, seen: ObservationCheck, q: Array, T_base_cam: Array, t_s: float,
-                         tolerated: int) -> JointMove | None:
+    def _plan_reposition(self, seen: ObservationCheck, q: Array, T_base_cam: Array, tolerated: int) -> JointMove | None:
         """A joint move to a viewing pose (``limits.reposition``) from which the servo's path gets to the goal
         (rehearsed for each plausible radius, failing for at most ``tolerated`` of them; the first that
         fails for none is taken), or None when no candidate does. The candidates: the camera on the fruit's
         line of sight at the standoff from its nearest plausible place (the fruit straight ahead whatever
-        its size), as the goal's roll and turned half a turn; then the goal pose itself backed off along
-        its optical axis (the servo's path from there is the goal's)."""
+        its size), as the goal's roll and turned half a turn; then the goal pose backed off along its
+        optical axis to the standoff from the nearest plausible place (the servo's path from there is
+        the goal's)."""
         lim, reach = self.cfg.limits, self._reach
         if reach is None or reach.q_goal_rad is None:
             return None
@@ -281,27 +287,28 @@ class Servo:
         if chosen is None:
             return None
         self._reach = Reach(True, "", reach.q_goal_rad, reach.drift_rad)
-        return plan_joint_move(q, self._qd, chosen, self._qd_max, lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3, t_s)
+        return plan_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, chosen, self._qd_max, lim.joint_accel_rad_s2,
+                               lim.joint_jerk_rad_s3)
 
     def _viewing_poses(self, seen: ObservationCheck, q: Array, T_base_cam: Array, q_goal: Array) -> Iterator[Reach]:
         """The candidate viewing poses of ``_plan_reposition``, searched one at a time as they are asked for."""
         lim, length_scale = self.cfg.limits, self.cfg.singularity.length_scale
-        near, middle, far = (self._fruit_base(seen, T_base_cam, radius) for radius in sorted(self.cfg.depth.plausible_radii_m))
+        radii = self.cfg.depth.plausible_radii_m
+        near, far = (self._fruit_base(seen, T_base_cam, radius) for radius in (min(radii), max(radii)))
         axis = (far - near) / np.linalg.norm(far - near)
         R_goal = (self.arm.T_base_ee(q_goal) @ self.T_ee_cam)[:3, :3]
         for roll in (0.0, math.pi):
             yield view_pose(self.arm, self.T_ee_cam, [q, q_goal], near, far, lim.reposition_standoff_m,
                             rot_about(axis, roll) @ R_goal, lim.reach_margin_rad, lim.reach_min_sigma, length_scale)
-        yield goal_pose(self.arm, self.T_ee_cam, q_goal, middle, lim.reposition_standoff_m, lim.reach_margin_rad,
+        yield goal_pose(self.arm, self.T_ee_cam, q_goal, near, lim.reposition_standoff_m, lim.reach_margin_rad,
                         self.cfg.reach_drift_rad, lim.reach_min_sigma, length_scale)
 
     def _follow_move(self, t_s: float) -> tuple[Array, Telemetry]:
         """One cycle of the joint move to the viewing pose: its speed, inside the same limits as every command."""
         assert self._move is not None
         ctl = self.cfg.control
-        wanted = self._move.command(t_s, ctl.actuation_delay_cycles * ctl.period_s)
-        self._qd = limit_joint_velocity(wanted, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
-        left = self._move.duration_s - (t_s - self._move.t0_s)
+        self._limiter.follow(*self._move.next_command(ctl.period_s, ctl.actuation_delay_cycles * ctl.period_s))
+        left = self._move.duration_s - self._move.elapsed_s
         return self._qd.copy(), Telemetry(t_s, Status.RUNNING, f"moving to a viewing pose, {left:.2f} s left",
                                           stage=Stage.REPOSITION, qd_rad_s=tuple(self._qd), radius_m=self.fruit_radius_m,
                                           radius_sigma_m=self.fruit_radius_sigma_m)
@@ -464,10 +471,9 @@ class Servo:
                       | (moving_in & joints_to_lock(q, self._qd, lim.q_min_rad, lim.q_max_rad, accel, zone)))
             if np.any(locked) and float(np.linalg.norm(drift)) < ns.max_drift_rad:
                 qd_wanted = prioritized_joint_velocity(A, J[3:], A @ qd_wanted, ~locked, PRIORITY_DAMPING)
-        qd = limit_joint_velocity(qd_wanted, self._qd, self._qd_max, self.cfg.limits.joint_accel_rad_s2, ctl.period_s)
-        if not np.all(np.isfinite(qd)):
+        if not np.all(np.isfinite(qd_wanted)):
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
-        self._qd = qd
+        qd = self._limiter.step(qd_wanted, ctl.period_s)
         return qd.copy(), Telemetry(
             t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
             sigma_min=sol.sigma_min, lam=sol.lam, radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m,
@@ -477,8 +483,9 @@ class Servo:
     def _hold_for_size(self, v_z_m_s: float, z_m: float, t_s: float) -> float:
         """The approach speed, held back while the radius is still unmeasured and the camera has come as
         close as it can while the whole fruit (of a large prior radius, r_a + 2 sigma) fits the image:
-        closer, the outline is cut and the radius cannot be measured before the end. After
-        ``radius_hold_s`` at the hold depth, or with a fixed radius, the speed is left alone."""
+        closer, the outline is cut and the radius cannot be measured before the end (a camera that
+        starts closer, after a joint move, backs off to it). After ``radius_hold_s`` at the hold depth,
+        or with a fixed radius, the speed is left alone."""
         cam, dep = self.cfg.camera, self.cfg.depth
         if dep.radius_mode != "estimate" or self._size.samples > 0:
             return v_z_m_s
@@ -491,7 +498,7 @@ class Servo:
             self._sup.t_hold_since_s = t_s
         if t_s - self._sup.t_hold_since_s > dep.radius_hold_s:
             return v_z_m_s
-        return min(v_z_m_s, HOLD_GAIN_S * max(0.0, z_m - z_hold))
+        return min(v_z_m_s, HOLD_GAIN_S * (z_m - z_hold))
 
     def _measure_size(self, obs: ObservationCheck, du: float, dv: float, laser_range_m: object, T_base_cam: Array) -> None:
         """One radius measurement from the image radius and the laser, when both see the whole fruit:
@@ -597,8 +604,8 @@ class Servo:
 
     def _joint_near_limit(self, q: Array) -> int | None:
         """First joint whose braking distance at the current command reaches its position margin."""
-        lim, margin = self.arm.limits, self.cfg.limits.joint_margin_rad
-        stop_at = q + np.sign(self._qd) * self._qd**2 / (2.0 * self.cfg.limits.joint_accel_rad_s2)
+        lim, margin, ctl = self.arm.limits, self.cfg.limits.joint_margin_rad, self.cfg.control
+        stop_at = q + self._qd * (ctl.actuation_delay_cycles * ctl.period_s) + self._limiter.stopping_travel()
         bad = np.flatnonzero((stop_at < lim.q_min_rad + margin) | (stop_at > lim.q_max_rad - margin))
         return int(bad[0]) if bad.size else None
 
@@ -608,6 +615,6 @@ class Servo:
             self._sup.status, self._sup.detail = status, detail
         if self._sup.status is not Status.RUNNING:  # the first reason to stop is the one reported
             status, detail = self._sup.status, self._sup.detail
-        self._qd = decelerate(self._qd, self.cfg.limits.joint_accel_rad_s2, self.cfg.control.period_s)
-        return self._qd.copy(), Telemetry(t_s, status, detail, qd_rad_s=tuple(self._qd), radius_m=self.fruit_radius_m,
+        qd = self._limiter.brake(self.cfg.control.period_s)
+        return qd, Telemetry(t_s, status, detail, qd_rad_s=tuple(qd), radius_m=self.fruit_radius_m,
                                           radius_sigma_m=self.fruit_radius_sigma_m, **(record or {}))
