@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-METHODS = ("continuous", "discontinuous", "traditional")
+METHODS = ("continuous", "discontinuous", "traditional", "fast")
 RADIUS_MODES = ("estimate", "fixed")
 LATERAL_FINISHES = ("converge", "paper")
 LENGTH_UNITS = {"mm": 1000.0, "m": 1.0}
@@ -270,6 +270,23 @@ class NullSpaceParams(_Validated):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class FastParams(_Validated):
+    """The ``fast`` method's approach: a time-optimal profile under Cartesian limits, gentle at the end."""
+
+    _section: ClassVar[str] = "fast"
+
+    speed_m_s: float = _p(0.3, POSITIVE, "largest camera speed, lateral motion included, m/s")
+    accel_m_s2: float = _p(1.5, POSITIVE, "largest approach acceleration along the optical axis, m/s^2")
+    jerk_m_s3: float = _p(15.0, POSITIVE, "largest approach jerk along the optical axis, m/s^3 (full acceleration in 0.1 s)")
+    final_stretch_m: float = _p(0.02, NON_NEGATIVE, "the last this much before z* is taken slowly, m")
+    final_speed_m_s: float = _p(0.06, POSITIVE, "approach speed over the final stretch, m/s")
+
+    def _check_relations(self) -> None:
+        if self.final_speed_m_s > self.speed_m_s:
+            raise ConfigError("fast.final_speed_m_s", self.final_speed_m_s, f"at most speed_m_s = {self.speed_m_s:g}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class HandEyeParams(_Validated):
     """Pose of the camera in the flange frame, T_ee_cam (from hand-eye calibration)."""
 
@@ -325,6 +342,7 @@ class FruitservoConfig:
     singularity: SingularityParams = field(default_factory=SingularityParams)
     limits: LimitParams = field(default_factory=LimitParams)
     null_space: NullSpaceParams = field(default_factory=NullSpaceParams)
+    fast: FastParams = field(default_factory=FastParams)
     hand_eye: HandEyeParams = field(default_factory=HandEyeParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
 

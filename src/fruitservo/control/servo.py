@@ -27,7 +27,8 @@ from fruitservo.control.nullspace import (
     secondary_joint_velocity,
 )
 from fruitservo.control.reposition import JointMove, plan_joint_move
-from fruitservo.control.stages import Method, Stage, plan_depth_and_speed
+from fruitservo.control.approach import ApproachLimits, ApproachProfile, view_keeping_depth
+from fruitservo.control.stages import DepthPlan, Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
 from fruitservo.estimation.size import FruitSize, measure_size
@@ -40,6 +41,7 @@ POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an imag
 BEAM_INSIDE = 0.85  # a radius measurement wants the laser spot within this share of the radius from the centre
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
+VIEW_MARGIN_PX = 60.0  # fast: the approach keeps the fruit's centre this far inside the image
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
 PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of the feature Jacobian's largest singular value
@@ -139,6 +141,9 @@ class Servo:
         self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
         self._qd_max = arm.limits.qd_max_rad_s * cfg.limits.joint_speed_fraction
         self._limiter = JointLimiter(self._qd_max, cfg.limits.joint_accel_rad_s2, cfg.limits.joint_jerk_rad_s3)
+        fast = cfg.fast
+        self._profile = ApproachProfile(ApproachLimits(fast.speed_m_s, fast.accel_m_s2, fast.jerk_m_s3, fast.final_stretch_m,
+                                                       fast.final_speed_m_s, cfg.control.stop_tolerance_m))
         self.reset()
 
     def reset(self) -> None:
@@ -150,6 +155,7 @@ class Servo:
         self._memory = _ErrorMemory()
         self._sup = _Supervision()
         self._limiter.reset()
+        self._profile.reset()
         self._t_prev_s = NAN
         self._T_base_cam_prev: Array | None = None
         self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
@@ -442,9 +448,7 @@ class Servo:
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
-        v_z = self._hold_for_size(plan.v_z_m_s, plan.z_m, t_s)
-        if ctl.lateral_finish == "converge" and plan.stage is Stage.APPROACH and not plan.laser_missing:
-            v_z += retreat_speed(plan.z_m, ctl.z_star_m, ctl.approach_gain)
+        v_z = self._approach_speed(plan, du, dv, J, R_base_cam, t_s)
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         kp = ctl.kp
@@ -452,6 +456,8 @@ class Servo:
             g = finishing_gain(v_z, plan.z_m, ctl.z_star_m, ctl.finish_gain_max_s)
             kp = (max(kp[0], g), max(kp[1], g), kp[2])
         v_cam = pd_camera_velocity(error, rate, plan.z_m, v_z, cam.f_px, kp, ctl.kd, du, dv)
+        if self.method is Method.FAST:  # the camera's speed, lateral motion included, inside fast.speed_m_s
+            v_cam *= min(1.0, self.cfg.fast.speed_m_s / max(float(np.linalg.norm(v_cam)), 1e-12))
         detail = "" if obs is not None else "fruit fills the image: laser depth, dead-reckoned lateral place"
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
@@ -480,25 +486,50 @@ class Servo:
             **record,
         )
 
-    def _hold_for_size(self, v_z_m_s: float, z_m: float, t_s: float) -> float:
-        """The approach speed, held back while the radius is still unmeasured and the camera has come as
-        close as it can while the whole fruit (of a large prior radius, r_a + 2 sigma) fits the image:
+    def _hold_depth(self, z_m: float, t_s: float) -> float | None:
+        """Where the approach waits while the radius is still unmeasured (None: no wait): as close as the
+        camera can come while the whole fruit (of a large prior radius, r_a + 2 sigma) fits the image;
         closer, the outline is cut and the radius cannot be measured before the end (a camera that
-        starts closer, after a joint move, backs off to it). After ``radius_hold_s`` at the hold depth,
-        or with a fixed radius, the speed is left alone."""
+        starts closer, after a joint move, backs off to it). After ``radius_hold_s`` within
+        HOLD_BAND_M of it, or with a fixed radius, there is no wait."""
         cam, dep = self.cfg.camera, self.cfg.depth
         if dep.radius_mode != "estimate" or self._size.samples > 0:
-            return v_z_m_s
+            return None
         large = dep.fruit_radius_m + 2.0 * dep.radius_prior_sigma_m
         fits_px = 0.5 * min(cam.width_px, cam.height_px) - HOLD_EDGE_PX
         z_hold = large * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
-        if z_m > z_hold + HOLD_BAND_M:
-            return v_z_m_s
-        if math.isnan(self._sup.t_hold_since_s):
+        if z_m <= z_hold + HOLD_BAND_M and math.isnan(self._sup.t_hold_since_s):
             self._sup.t_hold_since_s = t_s
         if t_s - self._sup.t_hold_since_s > dep.radius_hold_s:
-            return v_z_m_s
-        return min(v_z_m_s, HOLD_GAIN_S * (z_m - z_hold))
+            return None
+        return z_hold
+
+    def _approach_share(self, J: Array, R_base_cam: Array) -> float:
+        """The largest share of a joint's speed limit (and of its acceleration limit) that 1 m/s (1 m/s^2) of
+        approach along the optical axis takes in this pose (the paper's damped solution of eq. 15)."""
+        sing, lim = self.cfg.singularity, self.cfg.limits
+        unit = dls_joint_velocity(J, np.concatenate([R_base_cam[:, 2], np.zeros(3)]), sing.lambda0, sing.w0,
+                                  sing.length_scale).qd_rad_s
+        return float(max(np.max(np.abs(unit) / self._qd_max), np.max(np.abs(unit)) / lim.joint_accel_rad_s2))
+
+    def _approach_speed(self, plan: DepthPlan, du: float, dv: float, J: Array, R: Array, t_s: float) -> float:
+        """v_z of the cycle: eq. 8's (the plan's), or with ``fast`` the time-optimal profile's (kept where the
+        fruit stays in view), either way held at the depth where the radius can still be measured
+        (``_hold_depth``)."""
+        ctl, cam = self.cfg.control, self.cfg.camera
+        hold = self._hold_depth(plan.z_m, t_s)
+        if self.method is Method.FAST:
+            if plan.laser_missing and plan.stage is Stage.APPROACH:
+                return self._profile.brake(ctl.period_s)
+            view = view_keeping_depth(du, dv, plan.z_m, cam.width_px / 2, cam.height_px / 2, VIEW_MARGIN_PX)
+            target = max(ctl.z_star_m if hold is None else hold, view)
+            return self._profile.speed(plan.z_m - target, ctl.period_s, target == ctl.z_star_m, self._approach_share(J, R))
+        v_z = plan.v_z_m_s
+        if hold is not None and plan.z_m <= hold + HOLD_BAND_M:
+            v_z = min(v_z, HOLD_GAIN_S * (plan.z_m - hold))
+        if ctl.lateral_finish == "converge" and plan.stage is Stage.APPROACH and not plan.laser_missing:
+            v_z += retreat_speed(plan.z_m, ctl.z_star_m, ctl.approach_gain)
+        return v_z
 
     def _measure_size(self, obs: ObservationCheck, du: float, dv: float, laser_range_m: object, T_base_cam: Array) -> None:
         """One radius measurement from the image radius and the laser, when both see the whole fruit:

@@ -1,4 +1,4 @@
-"""The three variants of the two-stage servo compared in the paper (its Fig. 10).
+"""The three variants of the two-stage servo compared in the paper (its Fig. 10), and our ``fast``.
 
 Each variant decides, from the image error, which depth feeds the interaction matrix and what
 the approach speed v_z is. ``plan_depth_and_speed`` is a pure function of explicit inputs.
@@ -18,6 +18,7 @@ class Method(enum.StrEnum):
     TRADITIONAL = "traditional"      # no z motion until aligned, then laser approach
     DISCONTINUOUS = "discontinuous"  # z motion from radius depth, hard switch to laser at delta_m
     CONTINUOUS = "continuous"        # the paper's method: blended switch over the transition zone
+    FAST = "fast"                    # ours: as continuous, with a time-optimal approach (control/approach.py)
 
 
 class Stage(enum.StrEnum):
@@ -52,7 +53,7 @@ def classify_stage(method: Method, e_px: float, delta_m_px: float, delta_n_px: f
     """Stage from the image error: the transition zone exists only in the continuous variant."""
     if e_px < delta_m_px:
         return Stage.APPROACH
-    if method is Method.CONTINUOUS and e_px <= delta_n_px:
+    if method in (Method.CONTINUOUS, Method.FAST) and e_px <= delta_n_px:
         return Stage.TRANSITION
     return Stage.ALIGN
 
@@ -67,6 +68,8 @@ def plan_depth_and_speed(
     - discontinuous: aligning moves in z on the radius depth; a hard switch to the laser at delta_m.
     - continuous: as discontinuous, plus the transition zone where v_z = w v_z1 + (1 - w) v_z2 and
       the depth is blended with the same weight.
+    - fast: the continuous plan; the servo replaces its v_z with the time-optimal profile's on the
+      plan's depth (``control.approach``).
 
     The stage is a function of this cycle's image error alone, with no memory (the paper switches
     stages on e and names no hysteresis). So when the error grows past delta_m during the approach

@@ -1,0 +1,112 @@
+"""The ``fast`` method's approach speed: a time-optimal, jerk-limited profile to the goal depth (our addition).
+
+The paper's log law (eq. 8), v_z = a ln(z - z* + 1), peaks near 140 mm/s and spends most of its
+time crawling: from 340 mm it needs about 2.4 s of pure depth travel. ``fast`` keeps the
+continuous method's structure (the stages, the blended depth, the converging lateral finish) and
+replaces eq. 8 by the fastest approach the camera's Cartesian limits allow:
+
+    remaining distance d = z - z_target, driven to 0 at rest under
+    |v_z| <= v_max, |dv_z/dt| <= a_max, |d^2 v_z/dt^2| <= j_max,
+
+with a gentle final stretch: the profile first aims at d = d_slow with v_z = v_slow, then covers
+the last d_slow at no more than v_slow. Ruckig computes the profile; it is recomputed every cycle
+from the measured depth (which improves as the radius gives way to the laser) and the profile's
+own speed and acceleration, so v_z never jumps even when the depth estimate does.
+
+The approach also keeps the fruit in view: at a fixed lateral offset X the image offset
+du = f X / z grows as z shrinks, so the profile's target is never nearer than the depth at which
+the fruit's centre would reach ``margin`` pixels from the image border, z_view = z max(|du| /
+(W/2 - margin), |dv| / (H/2 - margin)); it comes nearer as the lateral alignment closes du, dv.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
+
+
+@dataclass(frozen=True, slots=True)
+class ApproachLimits:
+    """Cartesian limits of the approach along the optical axis (m/s, m/s^2, m/s^3) and its final stretch (m, m/s)."""
+
+    speed_m_s: float
+    accel_m_s2: float
+    jerk_m_s3: float
+    final_stretch_m: float
+    final_speed_m_s: float
+    settle_m: float = 0.0  # this close to the target the profile brakes to rest rather than chase the depth's noise
+
+
+def view_keeping_depth(du_px: float, dv_px: float, z_m: float, half_width_px: float, half_height_px: float,
+                       margin_px: float) -> float:
+    """The nearest depth at which the fruit seen at (du, dv) px and depth ``z_m`` stays ``margin_px`` inside the image, m."""
+    room_u, room_v = max(half_width_px - margin_px, 1.0), max(half_height_px - margin_px, 1.0)
+    return z_m * max(abs(du_px) / room_u, abs(dv_px) / room_v) if math.isfinite(du_px + dv_px) else 0.0
+
+
+JOINT_HEADROOM = 1.0  # the approach takes at most this share of any joint's speed and acceleration limits
+
+
+class ApproachProfile:
+    """Online time-optimal approach speed, with its state (the last speed and acceleration it gave)."""
+
+    def __init__(self, limits: ApproachLimits) -> None:
+        self.limits = limits
+        self._ruckig, self._trajectory = Ruckig(1), Trajectory(1)
+        self._input, self._stop = InputParameter(1), InputParameter(1)
+        self._stop.control_interface = ControlInterface.Velocity
+        for inp in (self._input, self._stop):
+            inp.max_velocity = [limits.speed_m_s]
+            inp.max_acceleration = [limits.accel_m_s2]
+            inp.max_jerk = [limits.jerk_m_s3]
+            inp.target_velocity, inp.target_acceleration = [0.0], [0.0]
+        self.reset()
+
+    def reset(self) -> None:
+        """At rest."""
+        self.v_m_s, self.a_m_s2 = 0.0, 0.0
+
+    def speed(self, remaining_m: float, dt_s: float, final: bool, joint_share: float = 0.0) -> float:
+        """Approach speed v_z for the cycle, ``dt_s`` on along the profile from ``remaining_m`` = z - z_target.
+
+        ``final``: the target is the goal depth z*, and the last ``final_stretch_m`` is taken slowly;
+        otherwise (a depth to wait at) the profile goes straight to rest there. ``joint_share``: the
+        largest share of a joint's speed (and acceleration) limit that 1 m/s (1 m/s^2) of approach
+        takes in the present pose; the profile's limits are cut to what the joints can follow.
+        """
+        lim, inp = self.limits, self._input
+        if abs(remaining_m) <= lim.settle_m:
+            return self.brake(dt_s)
+        speed, accel = lim.speed_m_s, lim.accel_m_s2
+        if joint_share > 0.0:
+            speed, accel = min(speed, JOINT_HEADROOM / joint_share), min(accel, JOINT_HEADROOM / joint_share)
+        final_speed = min(lim.final_speed_m_s, speed)
+        # The profile runs on p = -d, moving towards 0 (so that v_z = dp/dt).
+        slow = final and remaining_m > lim.final_stretch_m
+        inp.current_position = [-remaining_m]
+        inp.target_position = [-lim.final_stretch_m if slow else 0.0]
+        inp.target_velocity = [final_speed if slow else 0.0]
+        inp.max_velocity = [final_speed if final and not slow else speed]
+        inp.max_acceleration = [accel]
+        return self._advance(inp, dt_s)
+
+    def brake(self, dt_s: float) -> float:
+        """No depth to approach on this cycle: slow towards rest inside the same limits, m/s."""
+        self._stop.current_position = [0.0]
+        return self._advance(self._stop, dt_s)
+
+    def _advance(self, inp: InputParameter, dt_s: float) -> float:
+        inp.current_velocity = [self.v_m_s]
+        inp.current_acceleration = [self.a_m_s2]
+        try:
+            result = self._ruckig.calculate(inp, self._trajectory)
+        except RuckigError:
+            result = Result.Error
+        if result not in (Result.Working, Result.Finished):  # not expected inside the limits: stop the approach
+            self.reset()
+            return 0.0
+        _, velocity, acceleration = self._trajectory.at_time(min(dt_s, self._trajectory.duration))
+        self.v_m_s, self.a_m_s2 = float(velocity[0]), float(acceleration[0])
+        return self.v_m_s
