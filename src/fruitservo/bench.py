@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import datetime
+import json
+import os
+import platform
+import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -129,20 +135,78 @@ def bench_campaign(trials: int = 200) -> dict[str, float]:
     return out
 
 
-def main(repeats: int = 20, campaign: bool = True) -> None:
-    """Print every benchmark (``repeats`` runs of each)."""
+def collect(repeats: int = 20, campaign: bool = True) -> dict[str, float]:
+    """Every benchmark figure (``repeats`` runs of each), flat: name -> value (units in the name)."""
     step = bench_servo_step(repeats)
-    print(f"Servo.step: median {step['median_us']:.1f} us, p99 {step['p99_us']:.1f} us over {int(step['steps'])} steps "
-          f"({step['share_of_period_pct']:.3f} % of the 40 ms period)")
-    print(f"point engine: {bench_point_trial(repeats):.1f} paper-nonsingular trials/s on one process")
+    figures = {"servo_step_median_us": step["median_us"], "servo_step_p99_us": step["p99_us"],
+               "point_trials_per_s_1_process": bench_point_trial(repeats)}
     sim = bench_sim(max(1, repeats // 10))
-    print(f"MuJoCo engine: {sim['render_ms']:.1f} ms per rendered 640 x 480 frame, {sim['cycle_ms']:.1f} ms per control "
-          f"cycle (p99 {sim['cycle_p99_ms']:.1f} ms) with rendering and perception, "
-          f"{sim['real_time_factor']:.1f} x faster than real time")
+    figures |= {"mujoco_render_ms": sim["render_ms"], "mujoco_cycle_ms": sim["cycle_ms"],
+                "mujoco_cycle_p99_ms": sim["cycle_p99_ms"], "mujoco_real_time_factor": sim["real_time_factor"]}
     for name, t in bench_perception().items():
-        print(f"perception ({name}) on a 640 x 480 frame: detector {t['detector']:.2f} ms, segmentation "
-              f"{t['segmentation']:.2f} ms, fit {t['fit']:.2f} ms, total {t['total']:.2f} ms")
+        figures |= {f"perception_{name}_{stage}_ms": value for stage, value in t.items()}
     if campaign:
         c = bench_campaign(max(20, repeats * 10))
-        print(f"campaigns: point engine {c['point_1']:.1f} trials/s on 1 worker, {c['point_2']:.1f} on 2 "
-              f"(x{c['point_2'] / c['point_1']:.2f}); MuJoCo engine {c['mujoco_2']:.2f} trials/s on 2 workers")
+        figures |= {"campaign_point_trials_per_min_1_worker": 60.0 * c["point_1"],
+                    "campaign_point_trials_per_min_2_workers": 60.0 * c["point_2"],
+                    "campaign_mujoco_trials_per_min_2_workers": 60.0 * c["mujoco_2"]}
+    return figures
+
+
+def machine() -> dict[str, object]:
+    """What the figures were measured on."""
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        model = next((line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+                      if line.startswith("model name")), model)
+    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(), "system": platform.system()}
+
+
+def commit() -> str:
+    """The source's git commit (with '+' when the tree has changes), or the package version outside a checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
+                              timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
+                               text=True, timeout=5, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        from importlib.metadata import version
+
+        return f"v{version('fruitservo')}"
+    return head + ("+" if dirty else "")
+
+
+def previous_record(history: Path, this_machine: dict[str, object]) -> dict | None:
+    """The newest record of ``history`` (JSON lines) from the same machine, if any."""
+    if not history.is_file():
+        return None
+    records = []
+    for line in history.read_text(encoding="utf-8").splitlines():
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a damaged line is skipped, not fatal
+    same = [r for r in records if isinstance(r, dict) and r.get("machine") == this_machine]
+    return same[-1] if same else None
+
+
+def main(repeats: int = 20, campaign: bool = True, json_path: Path | None = None, history: Path | None = None,
+         record: bool = False) -> None:
+    """Print every benchmark beside the previous figure of the same machine in ``history``; write the
+    record as JSON to ``json_path`` and, with ``record``, append it to ``history``."""
+    figures = collect(repeats, campaign)
+    entry = {"date": datetime.date.today().isoformat(), "commit": commit(), "machine": machine(), "repeats": repeats,
+             "figures": figures}
+    before = previous_record(history, entry["machine"]) if history is not None else None
+    print(f"commit {entry['commit']} on {entry['machine']['cpu']} ({entry['machine']['cores']} cores)"
+          + (f"; previous: commit {before['commit']} of {before['date']}" if before else ""))
+    for name, value in figures.items():
+        old = (before or {}).get("figures", {}).get(name)
+        print(f"  {name:45s} {value:12.2f}" + (f"   (was {old:.2f})" if isinstance(old, (int, float)) else ""))
+    if json_path is not None:
+        json_path.write_text(json.dumps(entry, indent=1) + "\n", encoding="utf-8")
+    if record and history is not None:
+        with history.open("a", encoding="utf-8") as fh:
+            fh.write(json.dumps(entry) + "\n")

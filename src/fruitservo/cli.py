@@ -313,7 +313,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Print the speed figures."""
     from fruitservo.bench import main as bench_main
 
-    bench_main(args.repeats, campaign=not args.no_campaign)
+    bench_main(args.repeats, campaign=not args.no_campaign, json_path=None if args.json is None else Path(args.json),
+               history=Path(args.history), record=args.record)
     return 0
 
 
@@ -439,6 +440,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="print speed figures")
     bench.add_argument("--repeats", type=int, default=20, help="closed-loop runs per figure")
     bench.add_argument("--no-campaign", action="store_true", help="skip the campaign throughput figures")
+    bench.add_argument("--json", metavar="FILE", help="also write the figures, machine and commit as JSON")
+    bench.add_argument("--history", default="benchmarks/history.jsonl",
+                       help="record of earlier figures (JSON lines): each figure is printed beside the last one "
+                            "measured on the same machine")
+    bench.add_argument("--record", action="store_true", help="append these figures to --history")
     bench.set_defaults(func=cmd_bench)
 
     train = sub.add_parser("train-detector", help="train the YOLO apple detector (extra: train)")
