@@ -19,10 +19,18 @@ def test_demo_plot_writes_a_png(tmp_path, capsys):
     assert "motion time" in capsys.readouterr().out
 
 
-def test_bench_prints_step_figures(capsys):
-    assert main(["bench", "--repeats", "1"]) == 0
-    out = capsys.readouterr().out
-    assert "Servo.step: median" in out and "trials/s" in out and "faster than real time" in out
+def test_bench_writes_json_and_prints_each_figure_beside_the_last_recorded_one(capsys, tmp_path):
+    history, record = tmp_path / "history.jsonl", tmp_path / "bench.json"
+    args = ["bench", "--repeats", "1", "--no-campaign", "--history", str(history)]
+    assert main([*args, "--record", "--json", str(record)]) == 0
+    first = capsys.readouterr().out
+    entry = json.loads(record.read_text())
+    assert entry["machine"]["cores"] and entry["commit"] and entry["figures"]["servo_step_median_us"] > 0.0
+    assert "mujoco_real_time_factor" in entry["figures"] and "(was" not in first
+    assert json.loads(history.read_text().splitlines()[0]) == entry
+    assert main(args) == 0
+    second = capsys.readouterr().out
+    assert "previous: commit" in second and "(was" in second
 
 
 def test_cli_scenarios_are_the_simulators():

@@ -41,6 +41,7 @@ POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an imag
 BEAM_INSIDE = 0.85  # a radius measurement wants the laser spot within this share of the radius from the centre
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
+VIEW_GLOBAL_STARTS = 6  # viewing poses are also searched from this many seeded starts over the joint range
 VIEW_MARGIN_PX = 60.0  # fast: the approach keeps the fruit's centre this far inside the image
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
@@ -275,7 +276,8 @@ class Servo:
         (rehearsed for each plausible radius, failing for at most ``tolerated`` of them; the first that
         fails for none is taken), or None when no candidate does. The candidates: the camera on the fruit's
         line of sight at the standoff from its nearest plausible place (the fruit straight ahead whatever
-        its size), as the goal's roll and turned half a turn; then the goal pose backed off along its
+        its size), as the goal's roll and turned half a turn, searched from the present pose, the goal
+        pose and seeded starts over the joint range (other arm configurations); then the goal pose backed off along its
         optical axis to the standoff from the nearest plausible place (the servo's path from there is
         the goal's)."""
         lim, reach = self.cfg.limits, self._reach
@@ -303,9 +305,13 @@ class Servo:
         near, far = (self._fruit_base(seen, T_base_cam, radius) for radius in (min(radii), max(radii)))
         axis = (far - near) / np.linalg.norm(far - near)
         R_goal = (self.arm.T_base_ee(q_goal) @ self.T_ee_cam)[:3, :3]
-        for roll in (0.0, math.pi):
-            yield view_pose(self.arm, self.T_ee_cam, [q, q_goal], near, far, lim.reposition_standoff_m,
-                            rot_about(axis, roll) @ R_goal, lim.reach_margin_rad, lim.reach_min_sigma, length_scale)
+        rng = np.random.default_rng(0)  # the same candidates for the same sighting: the decision is repeatable
+        starts = [q, q_goal] + [rng.uniform(self.arm.limits.q_min_rad, self.arm.limits.q_max_rad)
+                                for _ in range(VIEW_GLOBAL_STARTS)]
+        for start in starts:
+            for roll in (0.0, math.pi):
+                yield view_pose(self.arm, self.T_ee_cam, [start], near, far, lim.reposition_standoff_m,
+                                rot_about(axis, roll) @ R_goal, lim.reach_margin_rad, lim.reach_min_sigma, length_scale)
         yield goal_pose(self.arm, self.T_ee_cam, q_goal, near, lim.reposition_standoff_m, lim.reach_margin_rad,
                         self.cfg.reach_drift_rad, lim.reach_min_sigma, length_scale)
 
