@@ -237,6 +237,8 @@ class LimitParams(_Validated):
                                   "publishes speeds only: full acceleration within one 40 ms cycle)")
     joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
     lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
+    max_dropped_inputs: int = _p(5, Range(0, 1000), "inputs refused in a row (a stamp not after the last, a malformed "
+                                 "joint vector) before a sensor fault; each one keeps the last command")
     max_duration_s: float = _p(15.0, POSITIVE, "a servo run longer than this times out, s")
     reach_check: bool = _p(True, None, "decide before moving whether the goal can be reached (else: unreachable) and "
                            "whether the servo's own path gets there (a rehearsal on the arm model; else: blocked)")

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.dls import dls_joint_velocity, limit_joint_velocity
 from fruitservo.control.ibvs import interaction_matrix
-from fruitservo.control.servo import FruitObservation, Servo
+from fruitservo.control.servo import DT_RANGE, FruitObservation, Servo
 from fruitservo.estimation.kalman import DepthBelief, predict, update
 from fruitservo.robot.arm import load_arm
 
@@ -38,7 +38,7 @@ joint_state = st.one_of(
 def test_servo_commands_are_always_finite_and_inside_the_limits(cycles):
     servo = Servo(ARM, CFG)
     qd_max = ARM.limits.qd_max_rad_s * CFG.limits.joint_speed_fraction
-    step_max = CFG.limits.joint_accel_rad_s2 * CFG.control.period_s
+    step_max = CFG.limits.joint_accel_rad_s2 * DT_RANGE[1] * CFG.control.period_s  # the longest interval a command lasts
     previous, t = np.zeros(6), 0.0
     for obs, rng, q, dt in cycles:
         t += dt

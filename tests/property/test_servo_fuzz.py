@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fruitservo.config import FruitservoConfig
-from fruitservo.control.servo import FruitObservation, Servo, Status
+from fruitservo.control.servo import DT_RANGE, FruitObservation, Servo, Status
 from fruitservo.robot.arm import load_arm
 
 ARM = load_arm("jaka_zu3")
@@ -19,8 +19,9 @@ CFG = FruitservoConfig()
 QD_MAX = ARM.limits.qd_max_rad_s * CFG.limits.joint_speed_fraction
 DT = CFG.control.period_s
 ACCEL, JERK = CFG.limits.joint_accel_rad_s2, CFG.limits.joint_jerk_rad_s3
-STEP_MAX = ACCEL * DT
-JERK_STEP_MAX = JERK * DT * DT  # the most two successive velocity steps may differ
+LONGEST = DT_RANGE[1] * DT  # the longest interval a command is taken to last, whatever the stamps say
+STEP_MAX = ACCEL * LONGEST
+JERK_STEP_MAX = JERK * LONGEST * LONGEST  # the most two successive velocity steps may differ
 BRAKE_GAIN = ACCEL * ACCEL / (2.0 * JERK)  # speed a brake may still gain while its acceleration winds down
 START_Q = np.deg2rad([0.0, 163.8, 56.2, -28.0, 106.5, 0.0])
 
@@ -94,7 +95,7 @@ def fuzz(seed: int, calls: int) -> dict[str, int]:
             if stop is None:
                 stop, counts["stopped"] = (k, np.abs(previous)), counts["stopped"] + 1
             assert np.all(np.abs(qd) <= stop[1] + BRAKE_GAIN + 1e-9), "a stopped servo sped up past its brake"
-            cycles_to_rest = (np.max(stop[1]) + BRAKE_GAIN) / STEP_MAX + 2.0 * ACCEL / JERK / DT + 2
+            cycles_to_rest = (np.max(stop[1]) + BRAKE_GAIN) / (ACCEL * DT_RANGE[0] * DT) + 2.0 * ACCEL / JERK / (DT_RANGE[0] * DT) + 2
             if k - stop[0] > cycles_to_rest:
                 assert not np.any(qd), "a stopped servo is still moving"
         q = q + qd * DT
@@ -133,8 +134,11 @@ def test_a_crafted_radius_that_would_put_the_fruit_behind_the_lead_is_refused():
 def test_a_complex_joint_state_is_refused_not_cut_to_its_real_part():
     servo = Servo(ARM, CFG)
     qd, tel = servo.step(FruitObservation(330.0, 230.0, 60.0), None, START_Q + 0.1j, 0.04)
-    assert tel.status is Status.SENSOR_FAULT and "complex" in tel.detail
+    assert tel.status is Status.RUNNING and "input dropped" in tel.detail and "complex" in tel.detail
     assert not np.any(qd)
+    for k in range(CFG.limits.max_dropped_inputs):  # a run of them is a fault
+        qd, tel = servo.step(FruitObservation(330.0, 230.0, 60.0), None, START_Q + 0.1j, 0.08 + 0.04 * k)
+    assert tel.status is Status.SENSOR_FAULT and "in a row" in tel.detail and not np.any(qd)
 
 
 def test_a_fruit_imaged_smaller_than_a_pixel_is_no_target():

@@ -4,14 +4,14 @@ limit, and whose joint commands, like every method's, keep inside the jerk limit
 import numpy as np
 import pytest
 
-from fruitservo.config import FruitservoConfig, from_dict
-from fruitservo.control.approach import ApproachLimits, ApproachProfile, view_keeping_depth
+from fruitservo.config import FastParams, FruitservoConfig, from_dict
+from fruitservo.control.approach import ApproachProfile, view_keeping_depth
 from fruitservo.control.servo import Servo, Status
 from fruitservo.loop import run_trial
 from fruitservo.sim.scenarios import paper_nonsingular, point_scenario
 
 FAST = from_dict({"control": {"method": "fast"}})
-LIMITS = ApproachLimits(0.3, 1.5, 15.0, 0.02, 0.06, 0.0005)
+LIMITS = FastParams(speed_m_s=0.3, accel_m_s2=1.5, jerk_m_s3=15.0, final_stretch_m=0.02, final_speed_m_s=0.06)
 DT = 0.04
 
 
@@ -23,7 +23,7 @@ def test_the_profile_never_passes_its_target_whatever_the_depth_estimate_does(se
     z_star, z = 0.06, rng.uniform(0.15, 0.6)
     bias = rng.uniform(-0.3, 0.3) * z  # the radius depth's error until the laser takes over
     switch = rng.uniform(0.1, 0.3)  # the laser arrives at this true depth
-    profile = ApproachProfile(LIMITS)
+    profile = ApproachProfile(LIMITS, settle_m=0.0005)
     for _ in range(400):
         laser = z < switch
         seen = z + (0.0 if laser else bias * (z / 0.6)) + rng.normal(0.0, 0.0002)  # a filtered laser depth

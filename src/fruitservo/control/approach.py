@@ -21,22 +21,11 @@ the fruit's centre would reach ``margin`` pixels from the image border, z_view =
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
 
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
 
-
-@dataclass(frozen=True, slots=True)
-class ApproachLimits:
-    """Cartesian limits of the approach along the optical axis (m/s, m/s^2, m/s^3) and its final stretch (m, m/s)."""
-
-    speed_m_s: float
-    accel_m_s2: float
-    jerk_m_s3: float
-    final_stretch_m: float
-    final_speed_m_s: float
-    settle_m: float = 0.0  # this close to the target the profile brakes to rest rather than chase the depth's noise
+from fruitservo.config import FastParams
 
 
 def view_keeping_depth(du_px: float, dv_px: float, z_m: float, half_width_px: float, half_height_px: float,
@@ -46,14 +35,12 @@ def view_keeping_depth(du_px: float, dv_px: float, z_m: float, half_width_px: fl
     return z_m * max(abs(du_px) / room_u, abs(dv_px) / room_v) if math.isfinite(du_px + dv_px) else 0.0
 
 
-JOINT_HEADROOM = 1.0  # the approach takes at most this share of any joint's speed and acceleration limits
-
-
 class ApproachProfile:
     """Online time-optimal approach speed, with its state (the last speed and acceleration it gave)."""
 
-    def __init__(self, limits: ApproachLimits) -> None:
-        self.limits = limits
+    def __init__(self, limits: FastParams, settle_m: float) -> None:
+        """``settle_m``: this close to the target the profile brakes to rest rather than chase the depth's noise."""
+        self.limits, self.settle_m = limits, settle_m
         self._ruckig, self._trajectory = Ruckig(1), Trajectory(1)
         self._input, self._stop = InputParameter(1), InputParameter(1)
         self._stop.control_interface = ControlInterface.Velocity
@@ -77,11 +64,11 @@ class ApproachProfile:
         takes in the present pose; the profile's limits are cut to what the joints can follow.
         """
         lim, inp = self.limits, self._input
-        if abs(remaining_m) <= lim.settle_m:
+        if abs(remaining_m) <= self.settle_m:
             return self.brake(dt_s)
         speed, accel = lim.speed_m_s, lim.accel_m_s2
         if joint_share > 0.0:
-            speed, accel = min(speed, JOINT_HEADROOM / joint_share), min(accel, JOINT_HEADROOM / joint_share)
+            speed, accel = min(speed, 1.0 / joint_share), min(accel, 1.0 / joint_share)
         final_speed = min(lim.final_speed_m_s, speed)
         # The profile runs on p = -d, moving towards 0 (so that v_z = dp/dt).
         slow = final and remaining_m > lim.final_stretch_m

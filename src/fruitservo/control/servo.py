@@ -27,7 +27,7 @@ from fruitservo.control.nullspace import (
     secondary_joint_velocity,
 )
 from fruitservo.control.reposition import JointMove, plan_joint_move
-from fruitservo.control.approach import ApproachLimits, ApproachProfile, view_keeping_depth
+from fruitservo.control.approach import ApproachProfile, view_keeping_depth
 from fruitservo.control.stages import DepthPlan, Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
@@ -37,6 +37,7 @@ from fruitservo.robot.arm import Arm
 from fruitservo.robot.reach import Reach, goal_pose, view_pose
 
 NAN = math.nan
+DT_RANGE = (0.25, 2.0)  # the measured interval a command lasts, in control periods, is held inside this
 POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an image was taken
 BEAM_INSIDE = 0.85  # a radius measurement wants the laser spot within this share of the radius from the centre
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
@@ -124,6 +125,7 @@ class _Supervision:
     depth_ok_count: int = 0  # cycles in a row with the depth within tolerance of z*
     t_hold_since_s: float = NAN  # when the approach first waited for the radius to be measured
     lateral_stall_count: int = 0
+    dropped_in_row: int = 0  # inputs refused in a row (stamps, joint vectors)
     status: Status = Status.RUNNING
     detail: str = ""
 
@@ -142,9 +144,7 @@ class Servo:
         self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
         self._qd_max = arm.limits.qd_max_rad_s * cfg.limits.joint_speed_fraction
         self._limiter = JointLimiter(self._qd_max, cfg.limits.joint_accel_rad_s2, cfg.limits.joint_jerk_rad_s3)
-        fast = cfg.fast
-        self._profile = ApproachProfile(ApproachLimits(fast.speed_m_s, fast.accel_m_s2, fast.jerk_m_s3, fast.final_stretch_m,
-                                                       fast.final_speed_m_s, cfg.control.stop_tolerance_m))
+        self._profile = ApproachProfile(cfg.fast, cfg.control.stop_tolerance_m)
         self.reset()
 
     def reset(self) -> None:
@@ -158,6 +158,7 @@ class Servo:
         self._limiter.reset()
         self._profile.reset()
         self._t_prev_s = NAN
+        self._dt_s = self.cfg.control.period_s  # the interval the present command lasts, measured
         self._T_base_cam_prev: Array | None = None
         self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
         self._reach: Reach | None = None  # the reachability decision, taken at the first sighting
@@ -197,13 +198,18 @@ class Servo:
         returns a finite command inside the limits and never raises.
         """
         t = real_number(t_s)
-        if t is None or (math.isfinite(self._t_prev_s) and t <= self._t_prev_s):
-            return self._brake(self._t_prev_s, Status.SENSOR_FAULT, f"time stamp {t_s!r} not finite or not increasing")
-        t_s = t
         q, why = joint_vector(q_rad, self.arm.n_joints)
-        if q is None:
-            return self._brake(t_s, Status.SENSOR_FAULT, why)
-        dt = t_s - self._t_prev_s if math.isfinite(self._t_prev_s) else self.cfg.control.period_s
+        if t is None or (math.isfinite(self._t_prev_s) and t <= self._t_prev_s):
+            why = f"time stamp {t_s!r} not finite or not after the last one"
+        if t is None or q is None or why:
+            return self._drop(why)
+        self._sup.dropped_in_row = 0
+        t_s = t
+        period = self.cfg.control.period_s
+        dt = t_s - self._t_prev_s if math.isfinite(self._t_prev_s) else period
+        # The interval the command will last, as measured (a camera need not run at control.period_s):
+        # speed steps, braking, the lead and the profiles all use it, held within DT_RANGE periods.
+        self._dt_s = min(max(dt, DT_RANGE[0] * period), DT_RANGE[1] * period)
         self._t_prev_s = t_s
         if math.isnan(self._sup.t_start_s):
             self._sup.t_start_s = self._sup.t_last_seen_s = t_s
@@ -242,6 +248,17 @@ class Servo:
             if self._move is not None:
                 return self._follow_move(t_s)
         return self._servo(seen, laser_range_m, t_s, q, T_base_cam, J)
+
+    def _drop(self, why: str) -> tuple[Array, Telemetry]:
+        """An input refused before any law (a stamp not after the last, joints that are no joint vector):
+        the last command stands, with the reason; ``limits.max_dropped_inputs`` in a row is a sensor fault."""
+        self._sup.dropped_in_row += 1
+        if self._sup.dropped_in_row > self.cfg.limits.max_dropped_inputs or self._sup.status is not Status.RUNNING:
+            return self._brake(self._t_prev_s, Status.SENSOR_FAULT, f"{self._sup.dropped_in_row} inputs refused in a "
+                               f"row ({why})")
+        qd = self._limiter.qd_rad_s
+        return qd, Telemetry(self._t_prev_s, Status.RUNNING, f"input dropped: {why}", qd_rad_s=tuple(qd),
+                             radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m)
 
     def _first_sighting(self, seen: ObservationCheck, q: Array, T_base_cam: Array) -> tuple[Status, str] | None:
         """Before moving: None when the servo may go (straight on, or after the joint move it planned to a
@@ -319,7 +336,7 @@ class Servo:
         """One cycle of the joint move to the viewing pose: its speed, inside the same limits as every command."""
         assert self._move is not None
         ctl = self.cfg.control
-        self._limiter.follow(*self._move.next_command(ctl.period_s, ctl.actuation_delay_cycles * ctl.period_s))
+        self._limiter.follow(*self._move.next_command(self._dt_s, ctl.actuation_delay_cycles * self._dt_s))
         left = self._move.duration_s - self._move.elapsed_s
         return self._qd.copy(), Telemetry(t_s, Status.RUNNING, f"moving to a viewing pose, {left:.2f} s left",
                                           stage=Stage.REPOSITION, qd_rad_s=tuple(self._qd), radius_m=self.fruit_radius_m,
@@ -423,7 +440,7 @@ class Servo:
         # The arm executes each command one period late: the command already sent will still carry
         # the camera this far along z_c, so both depths are taken at the time this one acts.
         R_base_cam = T_base_cam[:3, :3]
-        lead = ctl.actuation_delay_cycles * ctl.period_s * float((R_base_cam.T @ (J[:3] @ self._qd))[2])
+        lead = ctl.actuation_delay_cycles * self._dt_s * float((R_base_cam.T @ (J[:3] @ self._qd))[2])
         z_filtered = self._laser.depth_m(t_s, dep.laser_timeout_s)
         z_laser = None if z_filtered is None else z_filtered - lead
         stage_e = e if obs is not None else 0.0  # without an image only the laser depth exists: approach stage
@@ -485,7 +502,7 @@ class Servo:
                 qd_wanted = prioritized_joint_velocity(A, J[3:], A @ qd_wanted, ~locked, PRIORITY_DAMPING)
         if not np.all(np.isfinite(qd_wanted)):
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
-        qd = self._limiter.step(qd_wanted, ctl.period_s)
+        qd = self._limiter.step(qd_wanted, self._dt_s)
         return qd.copy(), Telemetry(
             t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
             sigma_min=sol.sigma_min, lam=sol.lam, radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m,
@@ -526,10 +543,10 @@ class Servo:
         hold = self._hold_depth(plan.z_m, t_s)
         if self.method is Method.FAST:
             if plan.laser_missing and plan.stage is Stage.APPROACH:
-                return self._profile.brake(ctl.period_s)
+                return self._profile.brake(self._dt_s)
             view = view_keeping_depth(du, dv, plan.z_m, cam.width_px / 2, cam.height_px / 2, VIEW_MARGIN_PX)
             target = max(ctl.z_star_m if hold is None else hold, view)
-            return self._profile.speed(plan.z_m - target, ctl.period_s, target == ctl.z_star_m, self._approach_share(J, R))
+            return self._profile.speed(plan.z_m - target, self._dt_s, target == ctl.z_star_m, self._approach_share(J, R))
         v_z = plan.v_z_m_s
         if hold is not None and plan.z_m <= hold + HOLD_BAND_M:
             v_z = min(v_z, HOLD_GAIN_S * (plan.z_m - hold))
@@ -642,7 +659,7 @@ class Servo:
     def _joint_near_limit(self, q: Array) -> int | None:
         """First joint whose braking distance at the current command reaches its position margin."""
         lim, margin, ctl = self.arm.limits, self.cfg.limits.joint_margin_rad, self.cfg.control
-        stop_at = q + self._qd * (ctl.actuation_delay_cycles * ctl.period_s) + self._limiter.stopping_travel()
+        stop_at = q + self._qd * (ctl.actuation_delay_cycles * self._dt_s) + self._limiter.stopping_travel()
         bad = np.flatnonzero((stop_at < lim.q_min_rad + margin) | (stop_at > lim.q_max_rad - margin))
         return int(bad[0]) if bad.size else None
 
@@ -652,6 +669,6 @@ class Servo:
             self._sup.status, self._sup.detail = status, detail
         if self._sup.status is not Status.RUNNING:  # the first reason to stop is the one reported
             status, detail = self._sup.status, self._sup.detail
-        qd = self._limiter.brake(self.cfg.control.period_s)
+        qd = self._limiter.brake(self._dt_s)
         return qd, Telemetry(t_s, status, detail, qd_rad_s=tuple(qd), radius_m=self.fruit_radius_m,
                                           radius_sigma_m=self.fruit_radius_sigma_m, **(record or {}))
