@@ -71,7 +71,9 @@ def _print_summary(title: str, s: object) -> None:
     print(f"final fruit position in the camera frame ({s.final_x_mm:.2f}, {s.final_y_mm:.2f}, {s.final_z_mm:.2f}) mm, "
           f"error {s.error_mm:.2f} mm (x {s.error_x_mm:+.2f}, y {s.error_y_mm:+.2f}, z {s.error_z_mm:+.2f})")
     print(f"orientation drift RPY ({s.drift_roll_rad:.4f}, {s.drift_pitch_rad:.4f}, {s.drift_yaw_rad:.4f}) rad")
-    print(f"peak joint speed {s.peak_joint_speed_rad_s:.3f} rad/s, smallest singular value {s.min_sigma:.3f}")
+    print(f"peak joint speed {s.peak_joint_speed_rad_s:.3f} rad/s, acceleration {s.peak_joint_accel_rad_s2:.2f} rad/s^2, "
+          f"jerk {s.peak_joint_jerk_rad_s3:.1f} rad/s^3; peak camera speed {s.peak_camera_speed_m_s:.3f} m/s; "
+          f"smallest singular value {s.min_sigma:.3f}")
     print(f"fruit radius {s.radius_est_mm:.2f} mm (sigma {s.radius_sigma_mm:.2f} mm)")
 
 
@@ -123,6 +125,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         a = s[f"error_{axis}_mm"]
         print(f"  {axis.upper()}: mean {a['mean']:+.2f}, max |.| {a['max_abs']:.2f}, variance {a['variance']:.2f} mm")
     print(f"motion time mean {t['mean']:.2f} s, median {t['median']:.2f}, p95 {t['p95']:.2f}, range {t['min']:.2f}-{t['max']:.2f}")
+    if "peaks" in s:
+        p = s["peaks"]
+        print(f"largest over all trials: joint speed {p['peak_joint_speed_rad_s']:.2f} rad/s, acceleration "
+              f"{p['peak_joint_accel_rad_s2']:.2f} rad/s^2, jerk {p['peak_joint_jerk_rad_s3']:.1f} rad/s^3, camera speed "
+              f"{p['peak_camera_speed_m_s']:.3f} m/s")
     if "reachable" in s:
         r, d = s["reachable"], s["share_declared"]
         print(f"declared before moving: unreachable {d['unreachable']:.1%}, blocked {d['blocked']:.1%}; "

@@ -36,6 +36,9 @@ class TrialSummary:
     drift_pitch_rad: float
     drift_yaw_rad: float
     peak_joint_speed_rad_s: float
+    peak_joint_accel_rad_s2: float  # from successive commands over their measured intervals, from and to rest
+    peak_joint_jerk_rad_s3: float
+    peak_camera_speed_m_s: float    # the camera speed the commands give
     min_sigma: float
     cycles: int
     radius_est_mm: float    # the fruit's radius the servo ended with (R-hat, or r_a when fixed)
@@ -44,6 +47,18 @@ class TrialSummary:
     def as_dict(self) -> dict:
         """Plain dict for JSON."""
         return asdict(self)
+
+
+def command_rates(qd: np.ndarray, t_s: np.ndarray, period_s: float) -> tuple[float, float]:
+    """Peak |acceleration| and |jerk| of a command stream (rows of joint speeds at stamps ``t_s``), from
+    rest before the first command and to rest after the last, rad/s^2 and rad/s^3."""
+    n = qd.shape[1]
+    qd = np.vstack([np.zeros(n), qd, np.zeros(n)])
+    dt = np.diff(np.concatenate([[t_s[0] - period_s], t_s, [t_s[-1] + period_s]]))
+    dt[dt <= 0.0] = period_s  # a dropped input repeats its stamp: the command stood one period more
+    accel = np.diff(qd, axis=0) / dt[:, None]
+    jerk = np.diff(accel, axis=0) / (0.5 * (dt[1:] + dt[:-1]))[:, None]
+    return float(np.max(np.abs(accel))), float(np.max(np.abs(jerk))) if len(jerk) else 0.0
 
 
 def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
@@ -63,6 +78,8 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     error = final - np.array([0.0, 0.0, cfg.control.z_star_m * 1000.0])
     drift = matrix_to_rpy(record.T_world_cam[0][:3, :3].T @ record.final_T_world_cam[:3, :3])
     qd = np.array([x.qd_rad_s for x in tel])
+    accel, jerk = command_rates(qd, np.array([x.t_s for x in tel]), cfg.control.period_s)
+    camera = [float(np.linalg.norm(x.v_cam_cmd_m_s)) for x in tel if np.all(np.isfinite(x.v_cam_cmd_m_s))]
     sigmas = [x.sigma_min for x in tel if np.isfinite(x.sigma_min)]
     combined = float(np.linalg.norm(error))
     last = tel[-1]
@@ -73,6 +90,7 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
         final_x_mm=float(final[0]), final_y_mm=float(final[1]), final_z_mm=float(final[2]),
         error_x_mm=float(error[0]), error_y_mm=float(error[1]), error_z_mm=float(error[2]), error_mm=combined,
         drift_roll_rad=float(drift[0]), drift_pitch_rad=float(drift[1]), drift_yaw_rad=float(drift[2]),
-        peak_joint_speed_rad_s=float(np.max(np.abs(qd))), min_sigma=float(min(sigmas)) if sigmas else float("nan"),
+        peak_joint_speed_rad_s=float(np.max(np.abs(qd))), peak_joint_accel_rad_s2=accel, peak_joint_jerk_rad_s3=jerk,
+        peak_camera_speed_m_s=max(camera, default=0.0), min_sigma=float(min(sigmas)) if sigmas else float("nan"),
         cycles=len(tel), radius_est_mm=last.radius_m * 1000.0, radius_sigma_mm=last.radius_sigma_m * 1000.0,
     )

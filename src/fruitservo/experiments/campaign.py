@@ -38,7 +38,7 @@ ENGINES = ("point", "mujoco")
 RESULT_COLUMNS = (
     "status", "detail", "success", "motion_time_s", "alignment_time_s", "approach_time_s",
     "error_x_mm", "error_y_mm", "error_z_mm", "error_mm", "drift_roll_rad", "drift_pitch_rad", "drift_yaw_rad",
-    "peak_joint_speed_rad_s", "min_sigma", "cycles", "radius_est_mm", "radius_sigma_mm",
+    "peak_joint_speed_rad_s", "peak_joint_accel_rad_s2", "peak_joint_jerk_rad_s3", "peak_camera_speed_m_s", "min_sigma", "cycles", "radius_est_mm", "radius_sigma_mm",
 )
 CHECK_COLUMN = "row_crc32"  # last column: CRC-32 of the row's other cells as written
 
@@ -398,6 +398,9 @@ def summarize_table(rows: list[dict]) -> dict:
         radius_error = column("radius_est_mm") - column("fruit_radius_m") * 1000.0
         out["radius_error_mm"] = {"mean": float(radius_error.mean()), "median_abs": float(np.median(np.abs(radius_error))),
                                   "max_abs": float(np.abs(radius_error).max())}
+    if "peak_joint_jerk_rad_s3" in rows[0]:
+        out["peaks"] = {k: float(column(k).max()) for k in ("peak_joint_speed_rad_s", "peak_joint_accel_rad_s2",
+                                                           "peak_joint_jerk_rad_s3", "peak_camera_speed_m_s")}
     out["motion_time_s"] = {"mean": float(t.mean()), "median": float(np.median(t)), "p95": float(np.percentile(t, 95)),
                             "min": float(t.min()), "max": float(t.max())}
     return out
