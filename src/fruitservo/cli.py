@@ -112,7 +112,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     overrides = _overrides(args.config)
     if args.detector:
         overrides.setdefault("perception", {})["detector"] = args.detector
-    spec = CampaignSpec(args.scenario, args.method, args.trials, args.seed, args.engine, overrides)
+    spec = CampaignSpec(args.scenario, args.method, args.trials, args.seed, args.engine, overrides, args.arm)
     out = Path(args.out or f"runs/campaign-{args.scenario}-{args.method}-{args.engine}-seed{args.seed}")
     result = run_campaign(spec, out, args.workers, args.scheduler)
     s = result.summary
@@ -175,7 +175,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             raise ConfigError("--methods", method, f"a comma-separated list of {', '.join(METHODS)}")
     out = Path(args.out or f"runs/compare-{args.scenario}-{args.engine}-seed{args.seed}")
     table = compare_methods(args.scenario, methods, args.trials, out, args.seed, args.engine, args.workers,
-                            args.scheduler, _overrides(args.config))
+                            args.scheduler, _overrides(args.config), args.arm)
     print(markdown_table(table))
     print(f"box plots: {out / 'compare.png'}")
     return 0
@@ -388,6 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--config", help="TOML file overriding the paper defaults")
     campaign.add_argument("--detector", choices=("color", "yolo"), help="overrides perception.detector (mujoco engine)")
     campaign.add_argument("--out", help="campaign folder (resumed if it exists)")
+    campaign.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default), ur5e or a URDF path")
     campaign.set_defaults(func=cmd_campaign)
 
     audit = sub.add_parser("reach-audit", help="search independently for goal poses of picks declared unreachable")
@@ -408,6 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--scheduler")
     compare.add_argument("--config", help="TOML file overriding the paper defaults")
     compare.add_argument("--out")
+    compare.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default), ur5e or a URDF path")
     compare.set_defaults(func=cmd_compare)
 
     experiment = sub.add_parser("experiment", help="the paper's experiments with a report")

@@ -74,7 +74,7 @@ def test_hand_eye_calibration_recovers_a_known_transform(jaka, tmp_path, capsys)
     cfg = from_dict({"hand_eye": {"xyz_m": [0.012, -0.018, 0.075], "rpy_rad": [0.03, -0.04, 0.06]}})
     T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
     q0 = np.deg2rad(PAPER_START_Q_DEG)
-    spec, _ = build_scene(jaka.urdf_path, cfg, SceneLayout(apples=(), trunk_xy_m=(3.0, 3.0)))
+    spec, _ = build_scene(jaka.urdf_path, jaka.ee_frame, cfg, SceneLayout(apples=(), trunk_xy_m=(3.0, 3.0)))
     T_world_cam0 = jaka.T_base_ee(q0) @ T_ee_cam
     add_chessboard(spec, T_world_cam0 @ make_T(rot_x(math.pi), [0.0, 0.0, 0.35]), COLS, ROWS, SQUARE)
     spec.visual.quality.offsamples = 8

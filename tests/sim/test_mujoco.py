@@ -44,7 +44,7 @@ def test_simulator_kinematics_match_the_controllers(jaka, cfg):
 
 def test_a_projected_point_lands_where_it_renders(jaka, cfg):
     scenario = sim_scenario("paper-nonsingular", jaka, cfg)
-    spec, handles = build_scene(jaka.urdf_path, cfg, scenario.layout)
+    spec, handles = build_scene(jaka.urdf_path, jaka.ee_frame, cfg, scenario.layout)
     T_world_cam = jaka.T_base_ee(scenario.q0_rad) @ T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
     markers = [np.array([-0.06, 0.04, 0.2]), np.array([0.08, -0.05, 0.25]), np.array([0.0, 0.0, 0.15])]
     spec.add_material(name="marker", rgba=[0, 0, 1, 1], emission=1.0, specular=0.0)

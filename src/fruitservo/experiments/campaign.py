@@ -49,7 +49,7 @@ class CampaignFolderError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class CampaignSpec:
-    """What to run: scenario, method, number of trials, campaign seed, engine, configuration."""
+    """What to run: scenario, method, number of trials, campaign seed, engine, configuration, arm."""
 
     scenario: str
     method: str
@@ -57,6 +57,7 @@ class CampaignSpec:
     seed: int = 0
     engine: str = "point"
     config: dict | None = None  # overrides of the paper defaults, as a TOML-like dict
+    arm: str = "jaka_zu3"  # a built-in arm's name or a URDF path
 
     def validate(self) -> None:
         """Refuse, before anything is written, a campaign no trial of which could run."""
@@ -72,6 +73,7 @@ class CampaignSpec:
         if self.trials < 1:
             raise ValueError(f"--trials {self.trials}: at least 1")
         self.resolved_config()
+        _arm(self.arm)  # an arm that does not load fails here, not in every trial
 
     def resolved_config(self) -> FruitservoConfig:
         """The configuration with the campaign's method."""
@@ -98,7 +100,7 @@ def run_one(spec: CampaignSpec, index: int) -> dict:
     from fruitservo.metrics import summarize
 
     cfg = spec.resolved_config()
-    arm = _arm("jaka_zu3")
+    arm = _arm(spec.arm)
     seed = trial_seed(spec.seed, index)
     if spec.engine == "point":
         from fruitservo.sim.scenarios import point_scenario
@@ -273,7 +275,7 @@ def run_campaign(
     out_dir.mkdir(parents=True, exist_ok=True)
     meta_path, table_path = out_dir / "campaign.json", out_dir / "trials.csv"
     meta = {"scenario": spec.scenario, "method": spec.method, "trials": spec.trials, "seed": spec.seed,
-            "engine": spec.engine, "config": to_dict(spec.resolved_config())}
+            "engine": spec.engine, "config": to_dict(spec.resolved_config()), "arm": spec.arm}
     existing, dropped = _resumable_rows(spec, out_dir, meta)
     tmp = meta_path.with_suffix(".tmp")
     tmp.write_text(json.dumps(meta, indent=1))
@@ -317,7 +319,7 @@ def _resumable_rows(spec: CampaignSpec, out_dir: Path, meta: dict) -> tuple[list
     if not same:
         raise CampaignFolderError(f"{out_dir} holds a different campaign ({previous.get('scenario')}, "
                                   f"{previous.get('method')}, seed {previous.get('seed')}, engine "
-                                  f"{previous.get('engine')}, or another configuration): use another --out")
+                                  f"{previous.get('engine')}, arm {previous.get('arm')}, or another configuration): use another --out")
     rows, dropped = _read_checked(table_path)
     kept, seen = [], set()
     for row in rows:

@@ -51,12 +51,12 @@ def box_plots(rows_by_method: dict[str, list[dict]], path: Path, title: str) -> 
 
 def compare_methods(
     scenario: str, methods: list[str], trials: int, out_dir: Path, seed: int = 0, engine: str = "point",
-    workers: int = 1, scheduler: str | None = None, config: dict | None = None,
+    workers: int = 1, scheduler: str | None = None, config: dict | None = None, arm: str = "jaka_zu3",
 ) -> list[dict]:
     """Run one campaign per method on the same seeds; writes compare.md, compare.json and compare.png."""
     rows_by_method = {}
     for method in methods:
-        spec = CampaignSpec(scenario, method, trials, seed, engine, config)
+        spec = CampaignSpec(scenario, method, trials, seed, engine, config, arm)
         rows_by_method[method] = run_campaign(spec, out_dir / method, workers, scheduler).rows
     table = [method_row(m, rows) for m, rows in rows_by_method.items()]
     (out_dir / "compare.json").write_text(json.dumps(table, indent=1))

@@ -157,3 +157,29 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
             step *= IK_STEP_RAD / largest
         q = np.clip(q + step, lo, hi)
     return best
+
+
+def pose_ik(arm: Arm, T_ee_cam: Array, T_base_cam: Array, starts: list[Array], margin_rad: float,
+            min_sigma: float, length_scale: float) -> Array | None:
+    """Joint angles that put the camera at the pose ``T_base_cam`` (position and orientation), each joint
+    ``margin_rad`` inside its limits and off singular poses, searched from each of ``starts``; None if none."""
+    import pinocchio as pin
+
+    lim = arm.limits
+    lo, hi = lim.q_min_rad + margin_rad, lim.q_max_rad - margin_rad
+    for start in starts:
+        q = np.clip(np.asarray(start, dtype=float), lo, hi)
+        for _ in range(IK_ITERATIONS):
+            T_ee, J = arm.kinematics(q, T_ee_cam[:3, 3])
+            T = T_ee @ T_ee_cam
+            error = np.concatenate([T_base_cam[:3, 3] - T[:3, 3], pin.log3(T_base_cam[:3, :3] @ T[:3, :3].T)])
+            if np.linalg.norm(error[:3]) < IK_TOLERANCE_M and np.linalg.norm(error[3:]) < 1e-3:
+                if camera_sigma_min(arm, T_ee_cam[:3, 3], q, length_scale) >= min_sigma:
+                    return q
+                break
+            step = J.T @ np.linalg.solve(J @ J.T + IK_DAMPING_M2 * np.eye(6), error)
+            largest = float(np.max(np.abs(step)))
+            if largest > IK_STEP_RAD:
+                step *= IK_STEP_RAD / largest
+            q = np.clip(q + step, lo, hi)
+    return None

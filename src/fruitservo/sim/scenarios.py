@@ -8,6 +8,7 @@ campaign table can show them.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -27,6 +28,10 @@ if TYPE_CHECKING:
 # A JAKA Zu 3 start far from its singularities (smallest singular value 0.63 in mm units, and no
 # lower on the way to the fruit): elbow folded back, the camera 0.23 m up looking forward along ~+x.
 PAPER_START_Q_DEG = (0.0, 163.8, 56.2, -28.0, 106.5, 0.0)
+JAKA = "jaka_zu3"  # the arm the scenarios' joint angles are given for; other arms start where its camera is
+START_SEARCHES = 30     # seeded starts of the search for another arm's start pose
+START_MARGIN_RAD = 0.3  # another arm's start keeps its joints this far inside their limits
+START_MIN_SIGMA = 0.3   # and this far from singular poses (smallest singular value, mm units)
 # The paper's scenario: the fruit centre in the start camera frame (du ~ +64 px, dv ~ -48 px, r ~ 61 px).
 PAPER_FRUIT_IN_CAM_M = (0.050, -0.037, 0.340)
 # A start whose servo path crosses the wrist singularity (q5 passes 0) on the way to the fruit.
@@ -62,7 +67,7 @@ def _wide_start(arm: Arm, cfg: FruitservoConfig, rng: np.random.Generator) -> Ar
     """A start pose of the wide scenario (rejection sampling with the trial's generator)."""
     from fruitservo.control.dls import camera_sigma_min
 
-    centre = np.deg2rad(PAPER_START_Q_DEG)
+    centre = start_pose(arm, cfg, PAPER_START_Q_DEG)
     spread = np.deg2rad(WIDE_JOINT_SPREAD_DEG)
     lim = arm.limits
     for _ in range(10_000):
@@ -103,16 +108,46 @@ def _pick(name: str, valid: tuple[str, ...], arm: Arm, cfg: FruitservoConfig, rn
                 if transform_point(T_world_cam, fruit_cam)[2] >= WIDE_MIN_FRUIT_HEIGHT_M + radius:
                     return q0, fruit_cam, radius, draws | {f"q0_{k + 1}_rad": float(x) for k, x in enumerate(q0)}
         raise RuntimeError("no wide pick with the fruit above the ground in 1,000 start poses")
-    q0, fruit_cam = _start(name, valid)
+    q0, fruit_cam = _start(name, valid, arm, cfg)
     return (q0, *_draw_fruit(cfg, fruit_cam, rng, randomize))
 
 
-def _start(name: str, valid: tuple[str, ...]) -> tuple[Array, Array]:
+def _start(name: str, valid: tuple[str, ...], arm: Arm, cfg: FruitservoConfig) -> tuple[Array, Array]:
     if name not in valid:
         raise ValueError(f"unknown scenario {name!r}: one of {', '.join(valid)}")
     if name == "paper-singular":
-        return np.deg2rad(SINGULAR_START_Q_DEG), np.array(SINGULAR_FRUIT_IN_CAM_M)
-    return np.deg2rad(PAPER_START_Q_DEG), np.array(PAPER_FRUIT_IN_CAM_M)
+        return start_pose(arm, cfg, SINGULAR_START_Q_DEG), np.array(SINGULAR_FRUIT_IN_CAM_M)
+    return start_pose(arm, cfg, PAPER_START_Q_DEG), np.array(PAPER_FRUIT_IN_CAM_M)
+
+
+def start_pose(arm: Arm, cfg: FruitservoConfig, jaka_q_deg: tuple[float, ...]) -> Array:
+    """The scenario's start for ``arm``: the JAKA Zu 3's joints on the JAKA, else joints that put this arm's
+    camera where the JAKA's is (the same base frame), found by inverse kinematics (``StartPoseError`` if
+    this arm cannot)."""
+    if arm.name == JAKA and arm.n_joints == len(jaka_q_deg):
+        return np.deg2rad(jaka_q_deg)
+    return _matched_start(arm, cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad, jaka_q_deg).copy()
+
+
+class StartPoseError(ValueError):
+    """An arm that cannot put its camera where a scenario starts."""
+
+
+@functools.lru_cache(maxsize=16)
+def _matched_start(arm: Arm, xyz_m: tuple[float, ...], rpy_rad: tuple[float, ...], jaka_q_deg: tuple[float, ...]) -> Array:
+    from fruitservo.robot.arm import load_arm
+    from fruitservo.robot.reach import pose_ik
+
+    T_ee_cam = T_from_xyz_rpy(xyz_m, rpy_rad)
+    T_target = load_arm(JAKA).T_base_ee(np.deg2rad(jaka_q_deg)) @ T_ee_cam
+    rng = np.random.default_rng(0)
+    lim = arm.limits
+    starts = [np.zeros(arm.n_joints)] + [rng.uniform(lim.q_min_rad, lim.q_max_rad) for _ in range(START_SEARCHES)]
+    q = pose_ik(arm, T_ee_cam, T_target, starts, START_MARGIN_RAD, START_MIN_SIGMA, 1000.0)
+    if q is None:
+        raise StartPoseError(f"{arm.name}: no joint angles {START_MARGIN_RAD} rad inside the limits, off singular "
+                             f"poses, put the camera where the scenario starts ({T_target[:3, 3].round(3)} m)")
+    return q
 
 
 def T_world_cam_at(arm: Arm, cfg: FruitservoConfig, q_rad: Array) -> Array:
@@ -224,7 +259,7 @@ class SimScenario:
         from fruitservo.sim.scene import build_scene
         from fruitservo.sim.world import MujocoSim
 
-        spec, handles = build_scene(arm.urdf_path, cfg, self.layout)
+        spec, handles = build_scene(arm.urdf_path, arm.ee_frame, cfg, self.layout)
         return MujocoSim(spec.compile(), handles, cfg, self.q0_rad, self.laser, self.pushes,
                          np.random.default_rng([self.seed, 1]), render)
 

@@ -120,8 +120,11 @@ def _add_tree(spec: mujoco.MjSpec, layout: SceneLayout) -> tuple[list[str], list
     return bodies, geoms
 
 
-def build_scene(urdf_path: str | Path, cfg: FruitservoConfig, layout: SceneLayout) -> tuple[mujoco.MjSpec, SceneHandles]:
-    """The whole scene as an ``MjSpec`` (compile it with ``spec.compile()``) and the names to look up."""
+def build_scene(urdf_path: str | Path, ee_frame: str, cfg: FruitservoConfig,
+                layout: SceneLayout) -> tuple[mujoco.MjSpec, SceneHandles]:
+    """The whole scene as an ``MjSpec`` (compile it with ``spec.compile()``) and the names to look up; the
+    gripper, camera and laser go on the URDF link ``ee_frame`` (the arm model's flange: ``flange``,
+    ``tool0``, ``ee_link``, ...)."""
     spec = mujoco.MjSpec.from_file(str(urdf_path))
     spec.compiler.fusestatic = False
     spec.compiler.discardvisual = False  # the URDF importer drops visual geoms, textures and materials otherwise
@@ -135,7 +138,9 @@ def build_scene(urdf_path: str | Path, cfg: FruitservoConfig, layout: SceneLayou
     for body in spec.bodies:
         if body.name and body.name != "world":
             body.gravcomp = 1.0  # the arm is position-controlled: gravity is the controller's business
-    flange = spec.body("flange")
+    flange = spec.body(ee_frame)
+    if flange is None:
+        raise ValueError(f"{urdf_path}: no link {ee_frame!r} in the MuJoCo model to carry the camera")
     _add_gripper(spec, flange, cfg)
     _add_environment(spec, layout)
     bodies, geoms = _add_tree(spec, layout)
