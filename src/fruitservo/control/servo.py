@@ -290,24 +290,31 @@ class Servo:
 
     def _plan_reposition(self, seen: ObservationCheck, q: Array, T_base_cam: Array, tolerated: int) -> JointMove | None:
         """A joint move to a viewing pose (``limits.reposition``) from which the servo's path gets to the goal
-        (rehearsed for each plausible radius, failing for at most ``tolerated`` of them; the first that
-        fails for none is taken), or None when no candidate does. The candidates: the camera on the fruit's
-        line of sight at the standoff from its nearest plausible place (the fruit straight ahead whatever
-        its size), as the goal's roll and turned half a turn, searched from the present pose, the goal
-        pose and seeded starts over the joint range (other arm configurations); then the goal pose backed off along its
-        optical axis to the standoff from the nearest plausible place (the servo's path from there is
-        the goal's)."""
+        (rehearsed for each plausible radius, failing for at most ``tolerated`` of them), or None when no
+        candidate does. The candidates, nearest first: the camera on the fruit's line of sight at the
+        standoff from its nearest plausible place (the fruit straight ahead whatever its size), as the
+        goal's roll and turned half a turn, searched from the present pose and the goal pose; the goal
+        pose backed off along its optical axis to that standoff (the servo's path from there is the
+        goal's); and only when none of those will do and the straight path is blocked, line-of-sight
+        poses searched from seeded starts over the whole joint range (other arm configurations: a long
+        joint move past whatever is around the arm). Within each group the first that fails for no
+        radius is taken, else the one that fails for fewest."""
         lim, reach = self.cfg.limits, self._reach
         if reach is None or reach.q_goal_rad is None:
             return None
-        chosen, fewest = None, tolerated + 1
-        for view in self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad):
-            if not view.reachable or view.q_goal_rad is None:
-                continue
-            failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
-            if failures < fewest:
-                chosen, fewest = view.q_goal_rad, failures
-            if fewest == 0:
+        chosen = None
+        for group in (self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=True),
+                      self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=False) if tolerated else ()):
+            fewest = tolerated + 1
+            for view in group:
+                if not view.reachable or view.q_goal_rad is None:
+                    continue
+                failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
+                if failures < fewest:
+                    chosen, fewest = view.q_goal_rad, failures
+                if fewest == 0:
+                    break
+            if chosen is not None:
                 break
         if chosen is None:
             return None
@@ -315,22 +322,26 @@ class Servo:
         return plan_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, chosen, self._qd_max, lim.joint_accel_rad_s2,
                                lim.joint_jerk_rad_s3)
 
-    def _viewing_poses(self, seen: ObservationCheck, q: Array, T_base_cam: Array, q_goal: Array) -> Iterator[Reach]:
-        """The candidate viewing poses of ``_plan_reposition``, searched one at a time as they are asked for."""
+    def _viewing_poses(self, seen: ObservationCheck, q: Array, T_base_cam: Array, q_goal: Array,
+                       nearby: bool) -> Iterator[Reach]:
+        """The candidate viewing poses of ``_plan_reposition``, searched one at a time as they are asked for:
+        ``nearby``, from the present pose and the goal pose (and the goal pose backed off), else from seeded
+        starts over the whole joint range."""
         lim, length_scale = self.cfg.limits, self.cfg.singularity.length_scale
         radii = self.cfg.depth.plausible_radii_m
         near, far = (self._fruit_base(seen, T_base_cam, radius) for radius in (min(radii), max(radii)))
         axis = (far - near) / np.linalg.norm(far - near)
         R_goal = (self.arm.T_base_ee(q_goal) @ self.T_ee_cam)[:3, :3]
         rng = np.random.default_rng(0)  # the same candidates for the same sighting: the decision is repeatable
-        starts = [q, q_goal] + [rng.uniform(self.arm.limits.q_min_rad, self.arm.limits.q_max_rad)
-                                for _ in range(VIEW_GLOBAL_STARTS)]
+        starts = [q, q_goal] if nearby else [rng.uniform(self.arm.limits.q_min_rad, self.arm.limits.q_max_rad)
+                                             for _ in range(VIEW_GLOBAL_STARTS)]
         for start in starts:
             for roll in (0.0, math.pi):
                 yield view_pose(self.arm, self.T_ee_cam, [start], near, far, lim.reposition_standoff_m,
                                 rot_about(axis, roll) @ R_goal, lim.reach_margin_rad, lim.reach_min_sigma, length_scale)
-        yield goal_pose(self.arm, self.T_ee_cam, q_goal, near, lim.reposition_standoff_m, lim.reach_margin_rad,
-                        self.cfg.reach_drift_rad, lim.reach_min_sigma, length_scale)
+        if nearby:
+            yield goal_pose(self.arm, self.T_ee_cam, q_goal, near, lim.reposition_standoff_m, lim.reach_margin_rad,
+                            self.cfg.reach_drift_rad, lim.reach_min_sigma, length_scale)
 
     def _follow_move(self, t_s: float) -> tuple[Array, Telemetry]:
         """One cycle of the joint move to the viewing pose: its speed, inside the same limits as every command."""
