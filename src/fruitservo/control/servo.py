@@ -44,6 +44,7 @@ HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the 
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
 VIEW_GLOBAL_STARTS = 6  # viewing poses are also searched from this many seeded starts over the joint range
 VIEW_MARGIN_PX = 60.0  # fast: the approach keeps the fruit's centre this far inside the image
+STALL_REST_M_S = 0.005  # converge: a stalled depth ends the approach only with the camera slower than this
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
 PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of the feature Jacobian's largest singular value
@@ -478,7 +479,7 @@ class Servo:
                 return self._brake(t_s, Status.SENSOR_FAULT, f"no laser depth for {dep.laser_timeout_s:g} s while approaching", record)
         else:
             self._sup.t_laser_missing_since_s = NAN
-        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing, e)
+        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing, e, float(np.linalg.norm(J[:3] @ self._qd)))
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
@@ -627,9 +628,11 @@ class Servo:
             return NAN, Refusal.OFF_FRUIT
         return z, self._laser.update(z, t_s)
 
-    def _arrival(self, stage: Stage, z_m: float, laser_missing: bool, e_px: float) -> str:
+    def _arrival(self, stage: Stage, z_m: float, laser_missing: bool, e_px: float, camera_speed_m_s: float) -> str:
         """The stop rule: depth within tolerance of z*, or no longer falling near it; with the converging
-        finish also the lateral error (e z / f) under its tolerance, or no longer falling."""
+        finish also the lateral error (e z / f) under its tolerance, or no longer falling, and a depth
+        that stopped falling counts only with the camera nearly at rest (STALL_REST_M_S: an arm
+        swinging about a singular pose near the goal is not there)."""
         ctl, sup = self.cfg.control, self._sup
         if stage is not Stage.APPROACH or laser_missing:
             return ""
@@ -643,6 +646,8 @@ class Servo:
             else:
                 sup.stall_count += 1
             if past or not (sup.stall_count >= ctl.stall_cycles and z_m <= ctl.z_star_m + ctl.stall_window_m):
+                return ""
+            if ctl.lateral_finish == "converge" and camera_speed_m_s > STALL_REST_M_S:
                 return ""
             depth = f"depth stopped falling for {ctl.stall_cycles} cycles"
         if ctl.lateral_finish == "paper":
