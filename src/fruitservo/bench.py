@@ -16,13 +16,14 @@ import numpy as np
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.servo import Servo
 from fruitservo.loop import run_trial
+from fruitservo.robot import DEFAULT_ARM
 from fruitservo.robot.arm import load_arm
 from fruitservo.sim.scenarios import paper_nonsingular
 
 
 def bench_servo_step(repeats: int = 20) -> dict[str, float]:
     """Time every ``Servo.step`` of ``repeats`` closed-loop runs of paper-nonsingular, in microseconds."""
-    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
     samples: list[float] = []
     trials_t0 = time.perf_counter()
     for _ in range(repeats):
@@ -47,7 +48,7 @@ def bench_servo_step(repeats: int = 20) -> dict[str, float]:
 
 def bench_point_trial(repeats: int = 20) -> float:
     """Whole point-engine trials per second (servo, engine and recording)."""
-    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
     t0 = time.perf_counter()
     for _ in range(repeats):
         run_trial(paper_nonsingular(arm, cfg).point_sim(arm, cfg), Servo(arm, cfg))
@@ -59,7 +60,7 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
     from fruitservo.perception.factory import make_perception
     from fruitservo.sim.scenarios import sim_scenario
 
-    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
     scenario = sim_scenario("paper-nonsingular", arm, cfg)
     render_ms, cycle_ms, sim_s, wall_s = [], [], 0.0, 0.0
     for _ in range(repeats):
@@ -91,7 +92,7 @@ def bench_perception(repeats: int = 30) -> dict[str, dict[str, float]]:
     from fruitservo.perception.segment import FitParams, PinholeIntrinsics, fit_mask, segment_box
     from fruitservo.sim.scenarios import sim_scenario
 
-    arm, cfg = load_arm("jaka_zu3"), FruitservoConfig()
+    arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
     with sim_scenario("paper-nonsingular", arm, cfg).make_sim(arm, cfg) as sim:
         frame = sim.render()
     cam = PinholeIntrinsics(cfg.camera.f_px, cfg.camera.u0_px, cfg.camera.v0_px)

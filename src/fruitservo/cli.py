@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fruitservo.config import METHODS, ConfigError, FruitservoConfig, describe, from_dict, load_config, to_dict
+from fruitservo.robot import DEFAULT_ARM
 
 
 # the names of sim.scenarios.SIM_SCENARIOS, kept here so that the CLI starts without Pinocchio
@@ -357,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the paper-nonsingular pick on the point engine")
     demo.add_argument("--method", choices=METHODS)
     demo.add_argument("--config", help="TOML file overriding the paper defaults")
-    demo.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default) or a URDF path")
+    demo.add_argument("--arm", default=DEFAULT_ARM, help="jaka_zu3 (default) or a URDF path")
     demo.add_argument("--json", action="store_true", help="print the summary as JSON")
     demo.add_argument("--plot", metavar="FILE.png", help="draw image errors, depths, v_z and joint speeds")
     demo.set_defaults(func=cmd_demo)
@@ -368,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--method", choices=METHODS)
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--config", help="TOML file overriding the paper defaults")
-    sim.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default) or a URDF path")
+    sim.add_argument("--arm", default=DEFAULT_ARM, help="jaka_zu3 (default) or a URDF path")
     sim.add_argument("--out", help="run folder (default runs/SCENARIO-METHOD-seedN)")
     sim.add_argument("--video", action="store_true", help="also write camera.mp4 with the detections drawn")
     sim.add_argument("--detector", choices=("color", "yolo"), help="overrides perception.detector")
@@ -388,13 +389,13 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--config", help="TOML file overriding the paper defaults")
     campaign.add_argument("--detector", choices=("color", "yolo"), help="overrides perception.detector (mujoco engine)")
     campaign.add_argument("--out", help="campaign folder (resumed if it exists)")
-    campaign.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default), ur5e or a URDF path")
+    campaign.add_argument("--arm", default=DEFAULT_ARM, help="jaka_zu3 (default), ur5e or a URDF path")
     campaign.set_defaults(func=cmd_campaign)
 
     audit = sub.add_parser("reach-audit", help="search independently for goal poses of picks declared unreachable")
     audit.add_argument("folder", help="a campaign folder (its campaign.json and trials.csv)")
     audit.add_argument("--sample", type=int, default=50, help="how many unreachable picks to search again")
-    audit.add_argument("--arm", default="jaka_zu3")
+    audit.add_argument("--arm", default=DEFAULT_ARM)
     audit.set_defaults(func=cmd_reach_audit)
 
     compare = sub.add_parser("compare", help="compare methods on the same seeded trials")
@@ -409,7 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--scheduler")
     compare.add_argument("--config", help="TOML file overriding the paper defaults")
     compare.add_argument("--out")
-    compare.add_argument("--arm", default="jaka_zu3", help="jaka_zu3 (default), ur5e or a URDF path")
+    compare.add_argument("--arm", default=DEFAULT_ARM, help="jaka_zu3 (default), ur5e or a URDF path")
     compare.set_defaults(func=cmd_compare)
 
     experiment = sub.add_parser("experiment", help="the paper's experiments with a report")
@@ -442,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     calib.add_argument("--square", type=float, default=0.025, help="square size, m")
     calib.add_argument("--intrinsics", help="hand-eye: the camera's calibration file")
     calib.add_argument("--poses", help="hand-eye: JSON list of {image, q_rad | T_base_ee}")
-    calib.add_argument("--arm", default="jaka_zu3")
+    calib.add_argument("--arm", default=DEFAULT_ARM)
     calib.add_argument("--out", help="camera: intrinsics file (.yaml); hand-eye: a TOML with [hand_eye]")
     calib.set_defaults(func=cmd_calibrate)
 

@@ -47,6 +47,7 @@ from fruitservo.backends.ros_messages import (
 )
 from fruitservo.backends.safety import SafetyLayer, SafetyParams, SafetyStatus, never
 from fruitservo.config import FruitservoConfig, load_config
+from fruitservo.robot import DEFAULT_ARM
 from fruitservo.control.servo import Servo, Status
 from fruitservo.perception.factory import make_perception
 from fruitservo.robot.arm import load_arm
@@ -95,7 +96,7 @@ class FruitservoNode(Node):
     def __init__(self, cfg: FruitservoConfig | None = None, context: rclpy.context.Context | None = None) -> None:
         super().__init__("fruitservo", context=context)
         p = {
-            "config_file": "", "arm": "jaka_zu3", "image_topic": "/camera/image_raw", "compressed": False,
+            "config_file": "", "arm": DEFAULT_ARM, "image_topic": "/camera/image_raw", "compressed": False,
             "camera_info_topic": "/camera/camera_info", "range_topic": "/laser/range",
             "joint_state_topic": "/joint_states", "command_topic": "/velocity_controller/commands",
             "joint_names": [""], "max_input_age_s": 0.1, "watch_range": True, "autostart": False,

@@ -49,6 +49,7 @@ class ApproachProfile:
             inp.max_acceleration = [limits.accel_m_s2]
             inp.max_jerk = [limits.jerk_m_s3]
             inp.target_velocity, inp.target_acceleration = [0.0], [0.0]
+        self._stop.current_position = [0.0]  # braking needs no position
         self.reset()
 
     def reset(self) -> None:
@@ -81,7 +82,6 @@ class ApproachProfile:
 
     def brake(self, dt_s: float) -> float:
         """No depth to approach on this cycle: slow towards rest inside the same limits, m/s."""
-        self._stop.current_position = [0.0]
         return self._advance(self._stop, dt_s)
 
     def _advance(self, inp: InputParameter, dt_s: float) -> float:

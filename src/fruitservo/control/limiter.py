@@ -12,7 +12,7 @@ until they could be at rest, from where a command stands now, is read off the br
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
@@ -26,11 +26,12 @@ class CommandState:
     """The command the arm is executing: joint velocity (rad/s) and its rate of change (rad/s^2)."""
 
     qd_rad_s: Array
-    qdd_rad_s2: Array = field(default_factory=lambda: np.zeros(0))
+    qdd_rad_s2: Array
 
-    def __post_init__(self) -> None:
-        if self.qdd_rad_s2.size != self.qd_rad_s.size:
-            self.qdd_rad_s2 = np.zeros_like(self.qd_rad_s)
+    @classmethod
+    def steady(cls, qd_rad_s: Array) -> CommandState:
+        """A command held at ``qd_rad_s`` (no acceleration)."""
+        return cls(qd_rad_s, np.zeros_like(qd_rad_s))
 
 
 class JointLimiter:
@@ -48,7 +49,7 @@ class JointLimiter:
         self._input.max_acceleration = [accel_rad_s2] * n
         self._input.max_jerk = [jerk_rad_s3] * n
         self._input.target_acceleration = [0.0] * n
-        self.state = CommandState(np.zeros(n))
+        self.reset()
 
     @property
     def qd_rad_s(self) -> Array:
@@ -57,7 +58,7 @@ class JointLimiter:
 
     def reset(self) -> None:
         """At rest."""
-        self.state = CommandState(np.zeros(self.qd_max.size))
+        self.state = CommandState.steady(np.zeros(self.qd_max.size))
 
     def step(self, qd_wanted_rad_s: Array, dt_s: float) -> Array:
         """The command ``dt_s`` on, on the way to ``qd_wanted_rad_s`` (scaled inside the speed limits), rad/s."""
@@ -90,10 +91,10 @@ class JointLimiter:
         trajectory = self._profile(target)
         if trajectory is None:  # refused input (not expected from checked values): the acceleration limit alone
             qd = limit_joint_velocity(target, self.state.qd_rad_s, self.qd_max, self.accel_rad_s2, dt_s)
-            self.state = CommandState(qd)
+            self.state = CommandState.steady(qd)
             return self.qd_rad_s
         if dt_s >= trajectory.duration:  # arrived within the interval: exactly there (rest is all zeros)
-            self.state = CommandState(target.copy())
+            self.state = CommandState.steady(target.copy())
         else:
             _, velocity, acceleration = trajectory.at_time(dt_s)
             self.state = CommandState(np.asarray(velocity), np.asarray(acceleration))

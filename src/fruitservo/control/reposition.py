@@ -28,7 +28,6 @@ class JointMove:
     """A planned joint trajectory and how far along it the commands have got (s)."""
 
     trajectory: Trajectory
-    q_target_rad: Array
     elapsed_s: float = 0.0
 
     @property
@@ -67,4 +66,4 @@ def plan_joint_move(q_rad: Array, qd_rad_s: Array, qdd_rad_s2: Array, q_target_r
             return None
     except RuckigError:  # input Ruckig refuses (a limit of zero, a non-finite value)
         return None
-    return JointMove(trajectory, np.array(q_target_rad, dtype=float))
+    return JointMove(trajectory)

@@ -18,16 +18,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fruitservo.config import FruitservoConfig, from_dict
+from fruitservo.control.approach import ApproachProfile, view_keeping_depth
 from fruitservo.control.dls import dls_joint_velocity
 from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity, retreat_speed
-from fruitservo.control.limiter import JointLimiter
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
+from fruitservo.control.limiter import JointLimiter
 from fruitservo.control.nullspace import (
-    feature_jacobian, joints_to_lock, orientation_drift, prioritized_joint_velocity,
-    secondary_joint_velocity,
+    feature_jacobian, joints_to_lock, orientation_drift, prioritized_joint_velocity, secondary_joint_velocity,
 )
 from fruitservo.control.reposition import JointMove, plan_joint_move
-from fruitservo.control.approach import ApproachProfile, view_keeping_depth
 from fruitservo.control.stages import DepthPlan, Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
@@ -47,7 +46,7 @@ VIEW_MARGIN_PX = 60.0  # fast: the approach keeps the fruit's centre this far in
 STALL_REST_M_S = 0.005  # converge: a stalled depth ends the approach only with the camera slower than this
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
-PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of the feature Jacobian's largest singular value
+PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of each matrix's largest singular value
 
 
 class Status(enum.StrEnum):
@@ -257,9 +256,7 @@ class Servo:
         if self._sup.dropped_in_row > self.cfg.limits.max_dropped_inputs or self._sup.status is not Status.RUNNING:
             return self._brake(self._t_prev_s, Status.SENSOR_FAULT, f"{self._sup.dropped_in_row} inputs refused in a "
                                f"row ({why})")
-        qd = self._limiter.qd_rad_s
-        return qd, Telemetry(self._t_prev_s, Status.RUNNING, f"input dropped: {why}", qd_rad_s=tuple(qd),
-                             radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m)
+        return self._command_record(self._t_prev_s, Status.RUNNING, f"input dropped: {why}")
 
     def _first_sighting(self, seen: ObservationCheck, q: Array, T_base_cam: Array) -> tuple[Status, str] | None:
         """Before moving: None when the servo may go (straight on, or after the joint move it planned to a
@@ -350,9 +347,8 @@ class Servo:
         ctl = self.cfg.control
         self._limiter.follow(*self._move.next_command(self._dt_s, ctl.actuation_delay_cycles * self._dt_s))
         left = self._move.duration_s - self._move.elapsed_s
-        return self._qd.copy(), Telemetry(t_s, Status.RUNNING, f"moving to a viewing pose, {left:.2f} s left",
-                                          stage=Stage.REPOSITION, qd_rad_s=tuple(self._qd), radius_m=self.fruit_radius_m,
-                                          radius_sigma_m=self.fruit_radius_sigma_m)
+        return self._command_record(t_s, Status.RUNNING, f"moving to a viewing pose, {left:.2f} s left",
+                                    {"stage": Stage.REPOSITION})
 
     def _end_move(self, t_s: float, T_base_cam: Array) -> None:
         """At the viewing pose the servo starts afresh: the orientation drift counts from here, and the fruit
@@ -452,7 +448,8 @@ class Servo:
         # The arm executes each command one period late: the command already sent will still carry
         # the camera this far along z_c, so both depths are taken at the time this one acts.
         R_base_cam = T_base_cam[:3, :3]
-        lead = ctl.actuation_delay_cycles * self._dt_s * float((R_base_cam.T @ (J[:3] @ self._qd))[2])
+        v_base_now = J[:3] @ self._qd  # the camera's velocity under the command already sent
+        lead = ctl.actuation_delay_cycles * self._dt_s * float((R_base_cam.T @ v_base_now)[2])
         z_filtered = self._laser.depth_m(t_s, dep.laser_timeout_s)
         z_laser = None if z_filtered is None else z_filtered - lead
         stage_e = e if obs is not None else 0.0  # without an image only the laser depth exists: approach stage
@@ -479,7 +476,7 @@ class Servo:
                 return self._brake(t_s, Status.SENSOR_FAULT, f"no laser depth for {dep.laser_timeout_s:g} s while approaching", record)
         else:
             self._sup.t_laser_missing_since_s = NAN
-        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing, e, float(np.linalg.norm(J[:3] @ self._qd)))
+        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing, e, float(np.linalg.norm(v_base_now)))
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
@@ -685,6 +682,11 @@ class Servo:
             self._sup.status, self._sup.detail = status, detail
         if self._sup.status is not Status.RUNNING:  # the first reason to stop is the one reported
             status, detail = self._sup.status, self._sup.detail
-        qd = self._limiter.brake(self._dt_s)
+        self._limiter.brake(self._dt_s)
+        return self._command_record(t_s, status, detail, record)
+
+    def _command_record(self, t_s: float, status: Status, detail: str, record: dict | None = None) -> tuple[Array, Telemetry]:
+        """The present command (a copy) and its telemetry, for a cycle no law computed."""
+        qd = self._limiter.qd_rad_s
         return qd, Telemetry(t_s, status, detail, qd_rad_s=tuple(qd), radius_m=self.fruit_radius_m,
-                                          radius_sigma_m=self.fruit_radius_sigma_m, **(record or {}))
+                             radius_sigma_m=self.fruit_radius_sigma_m, **(record or {}))

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from fruitservo.config import FruitservoConfig, from_dict, to_dict
+from fruitservo.robot import DEFAULT_ARM
 
 ENGINES = ("point", "mujoco")
 RESULT_COLUMNS = (
@@ -57,7 +58,7 @@ class CampaignSpec:
     seed: int = 0
     engine: str = "point"
     config: dict | None = None  # overrides of the paper defaults, as a TOML-like dict
-    arm: str = "jaka_zu3"  # a built-in arm's name or a URDF path
+    arm: str = DEFAULT_ARM  # a built-in arm's name or a URDF path
 
     def validate(self) -> None:
         """Refuse, before anything is written, a campaign no trial of which could run."""

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from fruitservo.experiments.campaign import CampaignSpec, run_campaign  # noqa: E402
 from fruitservo.plots import save_figure  # noqa: E402
+from fruitservo.robot import DEFAULT_ARM  # noqa: E402
 
 
 def method_row(method: str, rows: list[dict]) -> dict:
@@ -51,7 +52,7 @@ def box_plots(rows_by_method: dict[str, list[dict]], path: Path, title: str) -> 
 
 def compare_methods(
     scenario: str, methods: list[str], trials: int, out_dir: Path, seed: int = 0, engine: str = "point",
-    workers: int = 1, scheduler: str | None = None, config: dict | None = None, arm: str = "jaka_zu3",
+    workers: int = 1, scheduler: str | None = None, config: dict | None = None, arm: str = DEFAULT_ARM,
 ) -> list[dict]:
     """Run one campaign per method on the same seeds; writes compare.md, compare.json and compare.png."""
     rows_by_method = {}

@@ -24,6 +24,7 @@ import numpy as np  # noqa: E402
 from fruitservo.config import PAPER_METHOD, from_dict, paper_method  # noqa: E402
 from fruitservo.experiments.campaign import CampaignSpec, run_campaign  # noqa: E402
 from fruitservo.plots import save_figure  # noqa: E402
+from fruitservo.robot import DEFAULT_ARM  # noqa: E402
 from fruitservo.robot.arm import load_arm  # noqa: E402
 from fruitservo.runs import SimRun, run_sim  # noqa: E402
 
@@ -93,7 +94,7 @@ def _table1(ours: dict[str, dict], improved: dict[str, dict], trials: int) -> st
 def run_paper_experiments(out_dir: Path, trials: int = 20, workers: int = 2, seed: int = 0) -> Path:
     """Run everything and write ``report.md`` (with its PNGs and ``results.json``) into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    arm = load_arm("jaka_zu3")
+    arm = load_arm(DEFAULT_ARM)
     variants = {m: run_sim(arm, paper_method(from_dict({"control": {"method": m}})), "paper-nonsingular", seed)
                 for m in METHODS}
     _variants_figure(variants, out_dir / "fig10_variants_vz.png")
