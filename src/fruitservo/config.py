@@ -289,6 +289,33 @@ class FastParams(_Validated):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SafetyParams(_Validated):
+    """The safety layer between the servo and the arm (``backends.safety``): its own limits, on its own code path."""
+
+    _section: ClassVar[str] = "safety"
+
+    max_input_age_s: float = _p(0.1, POSITIVE, "an input (image, range, joint state) whose newest stamp is older than "
+                                "this stops the arm until it is fresh again, s")
+    future_tolerance_s: float = _p(0.02, NON_NEGATIVE, "a stamp this far ahead of the loop's clock is refused (clocks "
+                                   "out of step or a garbled stamp), s")
+    joint_margin_rad: float = _p(0.01, NON_NEGATIVE, "the arm is stopped (latched) before its braking path comes this "
+                                 "close to a hard joint limit, rad")
+    workspace_min_m: tuple[float, float, float] = _p((-0.8, -0.8, 0.02), Range(-10.0, 10.0),
+                                                     "lower corner of the box the camera may not leave, base frame, m")
+    workspace_max_m: tuple[float, float, float] = _p((0.8, 0.8, 1.2), Range(-10.0, 10.0),
+                                                     "upper corner of that box, base frame, m")
+    moving_rad_s: float = _p(0.02, POSITIVE, "above this joint speed the arm counts as moving: an unchanged image "
+                             "for max_input_age_s is then a frozen camera (latched), rad/s")
+    watch_range: bool = _p(True, None, "watch the laser's freshness (off only for a rig without a laser)")
+
+    def _check_relations(self) -> None:
+        for axis, (lo, hi) in enumerate(zip(self.workspace_min_m, self.workspace_max_m)):
+            if lo >= hi:
+                raise ConfigError("safety.workspace_max_m", list(self.workspace_max_m),
+                                  f"above workspace_min_m = {list(self.workspace_min_m)} on every axis (axis {axis})")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class HandEyeParams(_Validated):
     """Pose of the camera in the flange frame, T_ee_cam (from hand-eye calibration)."""
 
@@ -296,6 +323,13 @@ class HandEyeParams(_Validated):
 
     xyz_m: tuple[float, float, float] = _p((0.0, 0.0, 0.08), Range(-1.0, 1.0), "camera origin in the flange frame, m")
     rpy_rad: tuple[float, float, float] = _p((0.0, 0.0, 0.0), Range(-math.pi, math.pi), "camera roll-pitch-yaw in the flange frame, rad")
+
+    @property
+    def T_ee_cam(self) -> Any:
+        """The camera's pose in the flange frame as a 4 x 4 homogeneous matrix (numpy)."""
+        from fruitservo.geometry import T_from_xyz_rpy
+
+        return T_from_xyz_rpy(self.xyz_m, self.rpy_rad)
 
 
 
@@ -345,6 +379,7 @@ class FruitservoConfig:
     limits: LimitParams = field(default_factory=LimitParams)
     null_space: NullSpaceParams = field(default_factory=NullSpaceParams)
     fast: FastParams = field(default_factory=FastParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
     hand_eye: HandEyeParams = field(default_factory=HandEyeParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
 
@@ -372,7 +407,8 @@ class FruitservoConfig:
             raise ConfigError("limits.reposition_standoff_m", lim.reposition_standoff_m,
                               f"farther than control.z_star_m = {ctl.z_star_m:g} m (the servo finishes from there)")
         for key, value in (("depth.laser_timeout_s", dep.laser_timeout_s), ("limits.lost_timeout_s", lim.lost_timeout_s),
-                           ("limits.max_duration_s", lim.max_duration_s)):
+                           ("limits.max_duration_s", lim.max_duration_s),
+                           ("safety.max_input_age_s", self.safety.max_input_age_s)):
             if value < ctl.period_s:
                 raise ConfigError(key, value, f"at least one control period, control.period_s = {ctl.period_s:g} s")
 
@@ -457,5 +493,5 @@ def describe(cfg: FruitservoConfig) -> list[tuple[str, Any, str]]:
 
 __all__ = [
     "CameraParams", "ConfigError", "ControlParams", "DepthParams", "FruitservoConfig", "HandEyeParams",
-    "LimitParams", "METHODS", "PerceptionParams", "SingularityParams", "describe", "from_dict", "load_config", "to_dict",
+    "LimitParams", "METHODS", "PerceptionParams", "SafetyParams", "SingularityParams", "describe", "from_dict", "load_config", "to_dict",
 ]

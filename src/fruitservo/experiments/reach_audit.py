@@ -20,7 +20,6 @@ import numpy as np
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.dls import camera_sigma_min
 from fruitservo.control.nullspace import orientation_drift
-from fruitservo.geometry import T_from_xyz_rpy
 from fruitservo.robot.arm import Arm
 
 AUDIT_STARTS = 60          # random starts per pick and fruit size, besides the start pose
@@ -58,7 +57,7 @@ def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fr
     from scipy.optimize import least_squares
 
     lim, dep = cfg.limits, cfg.depth
-    T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+    T_ee_cam = cfg.hand_eye.T_ee_cam
     lo, hi = arm.limits.q_min_rad + lim.reach_margin_rad, arm.limits.q_max_rad - lim.reach_margin_rad
     max_drift = cfg.reach_drift_rad
     T0 = arm.T_base_ee(q0) @ T_ee_cam

@@ -5,11 +5,11 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from fruitservo.config import CameraParams, PerceptionParams
+from fruitservo.config import FruitservoConfig, PerceptionParams
 from fruitservo.perception.detect import CascadeDetector, ColorDetector, Detector, HsvThresholds
 from fruitservo.perception.pipeline import FruitPerception
 from fruitservo.perception.segment import FitParams, PinholeIntrinsics
-from fruitservo.perception.track import FruitLock
+from fruitservo.perception.track import FruitLock, LockParams
 
 BUILTIN_MODEL = "apple_yolov8n.onnx"
 
@@ -37,8 +37,10 @@ def make_detector(params: PerceptionParams) -> Detector:
     return CascadeDetector(yolo, ColorDetector(thresholds(params))) if params.color_fallback else yolo
 
 
-def make_perception(params: PerceptionParams, camera: CameraParams) -> FruitPerception:
-    """Detector, segmentation and fit, and the fruit lock, from the configuration."""
+def make_perception(cfg: FruitservoConfig) -> FruitPerception:
+    """Detector, segmentation and fit, and the fruit lock, from the configuration (the lock lets a fruit go
+    after the servo's own ``limits.lost_timeout_s``)."""
+    params, camera = cfg.perception, cfg.camera
     fit = FitParams(thresholds=thresholds(params), erode_px=params.erode_px, dilate_px=params.dilate_px)
-    lock = FruitLock(principal_point_px=(camera.u0_px, camera.v0_px))
+    lock = FruitLock(LockParams(lost_after_s=cfg.limits.lost_timeout_s), principal_point_px=(camera.u0_px, camera.v0_px))
     return FruitPerception(make_detector(params), lock, fit, camera=PinholeIntrinsics(camera.f_px, camera.u0_px, camera.v0_px))

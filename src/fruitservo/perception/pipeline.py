@@ -22,6 +22,11 @@ class FruitPerception:
         self.last_boxes: list[Box] = []
         self.last_fit: CircleFit | None = None
 
+    def reset(self) -> None:
+        """A new pick: no fruit locked."""
+        self.lock.reset()
+        self.last_boxes, self.last_fit = [], None
+
     def observe(self, rgb: Array, t_s: float) -> FruitObservation | None:
         """The locked fruit's circle in this frame, or ``None``."""
         self.last_boxes = self.detector.detect(rgb)[: self.max_boxes]

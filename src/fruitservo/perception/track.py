@@ -32,7 +32,7 @@ class LockParams:
     gate_radius_share: float = 0.5   # accept within this share of the radius of the predicted centre ...
     gate_min_px: float = 12.0        # ... but never less than this
     max_radius_ratio: float = 1.35   # radius may change by at most this factor between sightings
-    lost_after_s: float = 0.4
+    lost_after_s: float = 0.3       # the pipeline sets the servo's limits.lost_timeout_s
 
 
 class FruitLock:

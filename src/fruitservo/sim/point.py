@@ -15,7 +15,7 @@ import numpy as np
 
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.servo import FruitObservation
-from fruitservo.geometry import Array, T_from_xyz_rpy, invert_T, transform_point
+from fruitservo.geometry import Array, invert_T, transform_point
 from fruitservo.robot.arm import Arm
 from fruitservo.sim.disturbance import Push, quasi_static_offset
 from fruitservo.sim.sensors import LaserNoise, SensorFrame
@@ -67,7 +67,7 @@ class PointSim:
     ) -> None:
         self.arm, self.cfg, self.noise, self.rng = arm, cfg, noise, rng
         self.pushes, self.fruit_stiffness_n_m = pushes, fruit_stiffness_n_m
-        self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+        self.T_ee_cam = cfg.hand_eye.T_ee_cam
         self.fruit_world_m = np.asarray(fruit_world_m, dtype=float)
         self.fruit_radius_m = fruit_radius_m
         self.q = np.asarray(q0_rad, dtype=float).copy()

@@ -152,7 +152,7 @@ def _matched_start(arm: Arm, xyz_m: tuple[float, ...], rpy_rad: tuple[float, ...
 
 def T_world_cam_at(arm: Arm, cfg: FruitservoConfig, q_rad: Array) -> Array:
     """Camera pose in the world (the arm's base frame) at joint angles ``q_rad``."""
-    return arm.T_base_ee(q_rad) @ T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+    return arm.T_base_ee(q_rad) @ cfg.hand_eye.T_ee_cam
 
 
 def fruit_ahead_of_camera(arm: Arm, cfg: FruitservoConfig, q0_rad: Array, fruit_cam_m: Array) -> Array:

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from fruitservo.config import FruitservoConfig
-from fruitservo.geometry import Array, T_from_xyz_rpy, rot_x, rot_z
+from fruitservo.geometry import Array, rot_x, rot_z
 from fruitservo.sim.layout import SceneLayout
 
 PHYSICS_TIMESTEP_S = 0.002
@@ -50,7 +50,7 @@ def vertical_fov_deg(f_px: float, height_px: int) -> float:
 
 def _add_gripper(spec: mujoco.MjSpec, flange: mujoco.MjsBody, cfg: FruitservoConfig) -> None:
     """Palm and three soft fingers behind and around the camera, camera and laser site."""
-    T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+    T_ee_cam = cfg.hand_eye.T_ee_cam
     R, p = T_ee_cam[:3, :3], T_ee_cam[:3, 3]
     grip = flange.add_body(name="gripper", pos=p, quat=_quat(R))  # gripper frame = camera frame
     grey, soft = [0.2, 0.2, 0.22, 1.0], [0.15, 0.35, 0.75, 1.0]
