@@ -35,12 +35,13 @@ def commanded_vz_mm_s(record):
     return np.array([t.v_cam_cmd_m_s[2] for t in record.telemetry]) * 1000.0
 
 
-@pytest.fixture
-def node_process(monkeypatch):
-    """The ROS 2 suite's node: start ``fruitservo ros2`` (watchdog 0.5 s, for loaded machines); print its output when done."""
+def _node(monkeypatch, *parameters):
+    """Start ``fruitservo ros2`` with ``parameters`` (name:=value) on a domain of this test's own; yields the
+    process and prints its output when done."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    proc = subprocess.Popen([sys.executable, "-m", "fruitservo.cli", "ros2", "--ros-args", "-p", "max_input_age_s:=0.5"],
+    args = [a for p in parameters for a in ("-p", p)]
+    proc = subprocess.Popen([sys.executable, "-m", "fruitservo.cli", "ros2", "--ros-args", *args],
                             env=os.environ.copy(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     yield proc
     if proc.poll() is None:
@@ -51,3 +52,9 @@ def node_process(monkeypatch):
         proc.kill()
         out, _ = proc.communicate()
     print(out[-3000:])
+
+
+@pytest.fixture
+def node_process(monkeypatch):
+    """The ROS 2 suite's node on the wall clock (watchdog 0.5 s, for loaded machines)."""
+    yield from _node(monkeypatch, "safety.max_input_age_s:=0.5")

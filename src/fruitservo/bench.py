@@ -15,28 +15,34 @@ import numpy as np
 
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.servo import Servo
-from fruitservo.loop import run_trial
 from fruitservo.robot import DEFAULT_ARM
 from fruitservo.robot.arm import load_arm
+from fruitservo.runs import pick_trial
 from fruitservo.sim.scenarios import paper_nonsingular
 
 
+class _TimedServo(Servo):
+    """A servo that times each of its steps, us."""
+
+    def __init__(self, arm, cfg: FruitservoConfig, samples: list[float]) -> None:
+        super().__init__(arm, cfg)
+        self.samples = samples
+
+    def step(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        t0 = time.perf_counter_ns()
+        out = super().step(*args, **kwargs)
+        self.samples.append((time.perf_counter_ns() - t0) / 1000.0)
+        return out
+
+
 def bench_servo_step(repeats: int = 20) -> dict[str, float]:
-    """Time every ``Servo.step`` of ``repeats`` closed-loop runs of paper-nonsingular, in microseconds."""
+    """Time every ``Servo.step`` of ``repeats`` closed-loop runs of paper-nonsingular (through the pick
+    loop, safety layer included), in microseconds; and whole trials per second."""
     arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
     samples: list[float] = []
     trials_t0 = time.perf_counter()
     for _ in range(repeats):
-        sim = paper_nonsingular(arm, cfg).point_sim(arm, cfg)
-        servo = Servo(arm, cfg)
-        while True:
-            frame = sim.sense()
-            t0 = time.perf_counter_ns()
-            qd, _ = servo.step(frame.observation, frame.laser_range_m, frame.q_rad, frame.t_s)
-            samples.append((time.perf_counter_ns() - t0) / 1000.0)
-            sim.apply(qd)
-            if servo.status.value != "running" and sim.at_rest:
-                break
+        pick_trial(arm, cfg, paper_nonsingular(arm, cfg), servo=_TimedServo(arm, cfg, samples))
     wall = time.perf_counter() - trials_t0
     us = np.array(samples)
     return {
@@ -46,18 +52,9 @@ def bench_servo_step(repeats: int = 20) -> dict[str, float]:
     }
 
 
-def bench_point_trial(repeats: int = 20) -> float:
-    """Whole point-engine trials per second (servo, engine and recording)."""
-    arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        run_trial(paper_nonsingular(arm, cfg).point_sim(arm, cfg), Servo(arm, cfg))
-    return repeats / (time.perf_counter() - t0)
-
-
 def bench_sim(repeats: int = 2) -> dict[str, float]:
-    """MuJoCo engine: ms per rendered frame, ms per control cycle (render, perception, servo, physics), real-time factor."""
-    from fruitservo.perception.factory import make_perception
+    """MuJoCo engine: ms per rendered frame, ms per control cycle (render, perception, servo, safety,
+    physics), real-time factor."""
     from fruitservo.sim.scenarios import sim_scenario
 
     arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
@@ -69,19 +66,11 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
                 t0 = time.perf_counter()
                 sim.render()
                 render_ms.append((time.perf_counter() - t0) * 1e3)
-            servo, perception = Servo(arm, cfg), make_perception(cfg.perception, cfg.camera)
-            t_run = time.perf_counter()
-            while True:
-                t0 = time.perf_counter()
-                frame = sim.sense()
-                observation = perception.observe(frame.image, frame.image_t_s)
-                qd, _ = servo.step(observation, frame.laser_range_m, frame.q_rad, frame.t_s)
-                sim.apply(qd)
-                cycle_ms.append((time.perf_counter() - t0) * 1e3)
-                if servo.status.value != "running" and sim.at_rest:
-                    break
-            wall_s += time.perf_counter() - t_run
-            sim_s += sim.t_s
+        stamps = [time.perf_counter()]
+        record = pick_trial(arm, cfg, scenario, on_cycle=lambda *_: stamps.append(time.perf_counter()))
+        cycle_ms.extend(np.diff(stamps)[1:] * 1e3)  # the first interval includes building the scene
+        wall_s += stamps[-1] - stamps[0]
+        sim_s += record.t_s[-1] - record.t_s[0]
     return {"render_ms": float(np.median(render_ms)), "cycle_ms": float(np.median(cycle_ms)),
             "cycle_p99_ms": float(np.percentile(cycle_ms, 99)), "real_time_factor": sim_s / wall_s}
 
@@ -140,7 +129,7 @@ def collect(repeats: int = 20, campaign: bool = True) -> dict[str, float]:
     """Every benchmark figure (``repeats`` runs of each), flat: name -> value (units in the name)."""
     step = bench_servo_step(repeats)
     figures = {"servo_step_median_us": step["median_us"], "servo_step_p99_us": step["p99_us"],
-               "point_trials_per_s_1_process": bench_point_trial(repeats)}
+               "point_trials_per_s_1_process": step["point_trials_per_s"]}
     sim = bench_sim(max(1, repeats // 10))
     figures |= {"mujoco_render_ms": sim["render_ms"], "mujoco_cycle_ms": sim["cycle_ms"],
                 "mujoco_cycle_p99_ms": sim["cycle_p99_ms"], "mujoco_real_time_factor": sim["real_time_factor"]}

@@ -42,16 +42,15 @@ def cmd_config_show(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """The paper-nonsingular pick on the point engine, one method."""
-    from fruitservo.control.servo import Servo
-    from fruitservo.loop import run_trial
     from fruitservo.metrics import summarize
     from fruitservo.robot.arm import load_arm
+    from fruitservo.runs import pick_trial
     from fruitservo.sim.scenarios import paper_nonsingular
 
     cfg = _config_with_method(args.config, args.method)
     arm = load_arm(args.arm)
     scenario = paper_nonsingular(arm, cfg)
-    record = run_trial(scenario.point_sim(arm, cfg), Servo(arm, cfg))
+    record = pick_trial(arm, cfg, scenario)
     summary = summarize(record, cfg)
     if args.plot:
         from fruitservo.plots import plot_trial
@@ -104,6 +103,27 @@ def _overrides(path: str | None) -> dict:
     load_config(path)  # refuse bad values before any trial runs
     with open(path, "rb") as fh:
         return tomllib.load(fh)
+
+
+def cmd_faults(args: argparse.Namespace) -> int:
+    """The fault table: seeded picks with one fault each, through the pick loop and the safety layer."""
+    from fruitservo.experiments.faults import FAULTS, passed, run_fault_table, summarize_faults, write_table
+
+    faults = tuple(args.fault) if args.fault else tuple(FAULTS)
+    unknown = [f for f in faults if f not in FAULTS]
+    if unknown:
+        raise ValueError(f"unknown fault {unknown[0]!r}: one of {', '.join(FAULTS)}")
+    rows = run_fault_table(args.engine, args.trials, args.workers, faults, args.seed)
+    out = Path(args.out or f"runs/faults-{args.engine}-seed{args.seed}")
+    write_table(rows, out)
+    print(f"fault table, {args.engine} engine, {args.trials} seeded trials per fault (wide picks, fault mid-move):")
+    print(f"{'fault':34s} {'passed':>9s} {'at rest':>8s} {'reason':>7s} {'peak accel':>11s} {'crossings':>9s} {'outside box':>11s}")
+    for s in summarize_faults(rows):
+        print(f"{s['fault']:34s} {s['passed']:4d}/{s['trials']:<4d} {s['at_rest']:8d} {s['reason_given']:7d} "
+              f"{s['peak_accel_rad_s2']:7.3f} r/s2 {s['limit_crossings']:9d} {s['outside_box_mm']:8.2f} mm")
+    failed = [r for r in rows if not passed(r)]
+    print(f"rows and summary in {out}; {len(failed)} trials failed")
+    return 0 if not failed else 1
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
@@ -392,6 +412,16 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--arm", default=DEFAULT_ARM, help="jaka_zu3 (default), ur5e or a URDF path")
     campaign.set_defaults(func=cmd_campaign)
 
+    faults = sub.add_parser("faults", help="the fault table: seeded picks with one injected fault each")
+    faults.add_argument("--engine", choices=("point", "mujoco", "ros2"), default="point",
+                        help="ros2: through the node's own callbacks (needs rclpy: .venv-ros)")
+    faults.add_argument("--trials", type=int, default=300, help="trials per fault")
+    faults.add_argument("--fault", action="append", help="only this fault (repeatable; default: all)")
+    faults.add_argument("--seed", type=int, default=0)
+    faults.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    faults.add_argument("--out", help="folder for rows.json and summary.json")
+    faults.set_defaults(func=cmd_faults)
+
     audit = sub.add_parser("reach-audit", help="search independently for goal poses of picks declared unreachable")
     audit.add_argument("folder", help="a campaign folder (its campaign.json and trials.csv)")
     audit.add_argument("--sample", type=int, default=50, help="how many unreachable picks to search again")
@@ -472,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
 # The optional dependency each extra of the package brings (pyproject.toml), by the module that imports it.
 EXTRA_OF_MODULE = {"mujoco": "sim", "cv2": "sim", "onnxruntime": "perception", "distributed": "campaign",
                    "dask": "campaign", "pymodbus": "hardware", "serial": "hardware", "ultralytics": "train",
-                   "onnx": "train"}
+                   "onnx": "train", "rclpy": "the ROS 2 environment (.venv-ros, scripts/setup)"}
 
 
 def missing_extra(exc: ImportError) -> str:
@@ -481,6 +511,8 @@ def missing_extra(exc: ImportError) -> str:
     extra = EXTRA_OF_MODULE.get(module)
     if extra is None:
         return f"a module it needs is missing ({exc})"
+    if module == "rclpy":
+        return f"needs rclpy: run it in {extra}"
     return f"needs the optional dependency {module!r}: pip install 'fruitservo[{extra}]'"
 
 

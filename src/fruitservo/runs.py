@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from fruitservo.backends.safety import SafetyLayer
 from fruitservo.config import FruitservoConfig, to_dict
 from fruitservo.control.servo import Servo, Telemetry
 from fruitservo.loop import TrialRecord, run_trial
@@ -19,7 +20,7 @@ from fruitservo.metrics import TrialSummary, summarize
 from fruitservo.perception.factory import make_perception
 from fruitservo.perception.pipeline import FruitPerception
 from fruitservo.robot.arm import Arm
-from fruitservo.sim.scenarios import sim_scenario
+from fruitservo.sim.scenarios import Scenario, SimScenario, sim_scenario
 from fruitservo.sim.sensors import SensorFrame
 
 
@@ -114,6 +115,24 @@ def _fan_out(callbacks: list[Callable[[SensorFrame, Telemetry], None]]) -> Calla
     return call
 
 
+def pick_trial(
+    arm: Arm, cfg: FruitservoConfig, scenario: Scenario | SimScenario, perception: FruitPerception | None = None,
+    on_cycle: Callable[[SensorFrame, Telemetry], None] | None = None, devices: Callable[[object], object] | None = None,
+    servo: Servo | None = None,
+) -> TrialRecord:
+    """One simulated pick through the pick loop, the arm's safety layer included: a point-engine
+    ``Scenario`` on its analytic observations, a MuJoCo ``SimScenario`` on rendered images through
+    ``perception`` (the configured chain when not given). ``devices`` wraps the engine's devices (fault
+    injection, ``experiments.faults``); ``servo`` replaces the configured one (an instrumented one)."""
+    servo, safety = servo or Servo(arm, cfg), SafetyLayer(arm, cfg)
+    if isinstance(scenario, Scenario):
+        engine = scenario.point_sim(arm, cfg)
+        return run_trial(engine, servo, None, safety, on_cycle=on_cycle, devices=devices and devices(engine))
+    with scenario.make_sim(arm, cfg) as sim:
+        return run_trial(sim, servo, perception or make_perception(cfg), safety, on_cycle=on_cycle,
+                         devices=devices and devices(sim))
+
+
 def run_sim(
     arm: Arm, cfg: FruitservoConfig, scenario: str, seed: int = 0, out_dir: Path | None = None, video: bool = False,
     progress: bool = False, randomize: bool = False,
@@ -121,7 +140,7 @@ def run_sim(
     """One MuJoCo pick on rendered images, perception as ``cfg.perception`` says; writes the run folder
     when ``out_dir`` is given."""
     spec = sim_scenario(scenario, arm, cfg, seed, randomize=randomize)
-    perception = make_perception(cfg.perception, cfg.camera)
+    perception = make_perception(cfg)
     callbacks: list[Callable[[SensorFrame, Telemetry], None]] = []
     writer = None
     if out_dir is not None:
@@ -132,8 +151,7 @@ def run_sim(
     if progress:
         callbacks.append(progress_line)
     try:
-        with spec.make_sim(arm, cfg) as sim:
-            record = run_trial(sim, Servo(arm, cfg), perception, on_cycle=_fan_out(callbacks))
+        record = pick_trial(arm, cfg, spec, perception, _fan_out(callbacks))
     finally:
         if writer is not None:
             writer.close()

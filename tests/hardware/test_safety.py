@@ -1,90 +1,158 @@
-"""Fault injection through the safety layer on closed-loop runs of the point engine."""
+"""The safety layer: fault injection through the pick loop, latches, stamps, malformed commands, and
+seeded hostile command streams that must never take a joint past its limit or the camera out of its box."""
+
+import math
 
 import numpy as np
 import pytest
 
-from fruitservo.backends.safety import SafetyLayer, SafetyParams, Stop
-from fruitservo.config import FruitservoConfig
+from fruitservo.backends.safety import SafetyLayer, Stop, StreamWatch
+from fruitservo.config import ConfigError, FruitservoConfig, from_dict
 from fruitservo.control.servo import Servo
-from fruitservo.sim.scenarios import paper_nonsingular
+from fruitservo.experiments.faults import FAULTS, passed, run_fault_table, summarize_faults
+from fruitservo.loop import Inputs, PickLoop
+from fruitservo.backends.protocols import JointReading
 
 CFG = FruitservoConfig()
-STEP = CFG.limits.joint_accel_rad_s2 * CFG.control.period_s
+ACCEL, PERIOD = CFG.limits.joint_accel_rad_s2, CFG.control.period_s
+Q_START = np.deg2rad([0.0, 163.8, 56.2, -28.0, 106.5, 0.0])
 
 
-def run_with_fault(jaka, fault, at_s=1.0, params=None):
-    """The paper pick with the servo's commands going through the safety layer; returns (commands, statuses)."""
-    sim = paper_nonsingular(jaka, CFG).point_sim(jaka, CFG)
-    servo, safety = Servo(jaka, CFG), SafetyLayer(jaka, CFG, params)
-    stamps = {"image": 0.0, "range": 0.0, "joints": 0.0}
-    frozen = None
-    commands, statuses = [], []
-    for _ in range(150):
-        frame = sim.sense()
-        t = frame.t_s
-        faulty = t >= at_s
-        for key in stamps:
-            stamps[key] = t
-        obs, q = frame.observation, frame.q_rad
-        if faulty and fault == "frozen camera":
-            frozen = frozen or (obs, stamps["image"])
-            obs, stamps["image"] = frozen[0], at_s  # the same picture again and again
-        if faulty and fault == "dead laser":
-            stamps["range"] = at_s
-        if faulty and fault == "stalled joints":
-            stamps["joints"] = at_s
-        if faulty and fault == "e-stop" and not safety._latch.reasons:
-            safety.estop("test button")
-        qd, _ = servo.step(obs, frame.laser_range_m if not (faulty and fault == "dead laser") else None, q, t)
-        out, status = safety.filter(qd, q, t, stamps["image"], stamps["range"], stamps["joints"])
-        commands.append(out)
-        statuses.append(status)
-        sim.apply(out)
-    return np.array(commands), statuses
+def fresh(layer, t):
+    """Every stream stamped at ``t``."""
+    for stream in ("image", "range", "joints"):
+        layer.receive(stream, t, t)
 
 
-@pytest.mark.parametrize(
-    ("fault", "reason"),
-    [("frozen camera", Stop.STALE_IMAGE), ("dead laser", Stop.STALE_RANGE), ("stalled joints", Stop.STALE_JOINTS),
-     ("e-stop", Stop.ESTOP)],
-)
-def test_each_fault_brings_the_arm_to_rest_inside_the_limits(jaka, fault, reason):
-    commands, statuses = run_with_fault(jaka, fault)
-    assert np.all(np.isfinite(commands))
-    assert np.all(np.abs(commands) <= jaka.limits.qd_max_rad_s + 1e-12)
-    assert np.max(np.abs(np.diff(commands, axis=0))) <= STEP + 1e-9
-    assert np.any(np.abs(commands[20]) > 0.05)        # it was moving when the fault came
-    assert not np.any(commands[-1])                     # and is at rest now
-    stopped = [s for s in statuses[30:] if not s.ok]
-    assert stopped and all(reason in s.reasons for s in stopped) and all(s.detail for s in stopped)
+@pytest.mark.parametrize("engine, trials", [("point", 6), ("mujoco", 1)])
+def test_every_fault_ends_at_rest_inside_the_limits_with_its_reason(engine, trials):
+    rows = run_fault_table(engine, trials, workers=1)
+    failed = [r for r in rows if not passed(r)]
+    assert not failed, failed[:3]
+    assert len(rows) == trials * len(FAULTS)
+    for line in summarize_faults(rows):
+        assert line["median_speed_at_onset_rad_s"] > 0.05 or line["fault"] == "workspace"  # the arm was moving
 
 
-def test_estop_latches_until_reset(jaka):
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["point", "mujoco"])
+def test_fault_table_300_trials_per_fault(engine):
+    rows = run_fault_table(engine, 300, workers=2)
+    assert all(passed(r) for r in rows)
+
+
+def test_estop_latches_until_reset_and_a_start_does_not_move_the_arm(jaka):
     safety = SafetyLayer(jaka, CFG)
-    q = np.deg2rad([0.0, 163.8, 56.2, -28.0, 106.5, 0.0])
+    loop = PickLoop(Servo(jaka, CFG), safety, active=False)
     safety.estop("test")
     for k in range(5):
-        out, status = safety.filter(np.full(6, 0.1), q, 0.04 * k, 0.04 * k, 0.04 * k, 0.04 * k)
+        t = PERIOD * k
+        fresh(safety, t)
+        out, status = safety.filter(np.full(6, 0.1), Q_START, t)
         assert not np.any(out) and status.latched and Stop.ESTOP in status.reasons
-    safety.reset()
-    out, status = safety.filter(np.full(6, 0.1), q, 0.2, 0.2, 0.2, 0.2)
-    assert status.ok and np.allclose(out, 0.1 * np.minimum(1.0, STEP / 0.1))
+    assert "reset first" in loop.start() and not loop.active
+    assert loop.reset() == ""
+    fresh(safety, 0.2)
+    out, status = safety.filter(np.full(6, 0.5), Q_START, 0.2)
+    assert status.ok and np.allclose(out, np.full(6, ACCEL * PERIOD))  # the first step after rest: one acceleration step
 
 
-def test_workspace_box_and_non_finite_commands_latch(jaka):
-    q = np.deg2rad([0.0, 163.8, 56.2, -28.0, 106.5, 0.0])
-    small = SafetyLayer(jaka, CFG, SafetyParams(workspace_min_m=(-0.1, -0.1, 0.0), workspace_max_m=(0.1, 0.1, 0.5)))
-    out, status = small.filter(np.zeros(6), q, 0.0, 0.0, 0.0, 0.0)
-    assert Stop.WORKSPACE in status.reasons and "outside" in status.detail
-    layer = SafetyLayer(jaka, CFG)
-    out, status = layer.filter(np.array([np.nan, 0, 0, 0, 0, 0]), q, 0.0, 0.0, 0.0, 0.0)
-    assert Stop.NON_FINITE in status.reasons and np.all(np.isfinite(out))
-    out, status = layer.filter(np.zeros(6), q, 0.04, 0.04, 0.04, 0.04)
-    assert status.latched  # stays stopped after the bad command
+def test_stamps_from_the_future_repeated_or_out_of_order_are_refused():
+    watch = StreamWatch("image", 0.02)
+    assert watch.receive(1.00, 1.00)
+    assert not watch.receive(1.00, 1.04) and "not newer" in watch.refused
+    assert not watch.receive(0.98, 1.04) and "not newer" in watch.refused
+    assert not watch.receive(1.50, 1.04) and "ahead of the clock" in watch.refused
+    assert not watch.receive(math.nan, 1.04) and "not a finite" in watch.refused
+    assert watch.receive(1.05, 1.04)  # within the tolerance
+    assert watch.age_s(1.20) == pytest.approx(0.15)
 
 
-def test_joint_margin(jaka):
-    q = np.deg2rad([0.0, 163.8, 56.2, -28.0, 106.5, 0.0])
-    q[2] = jaka.limits.q_max_rad[2] - 0.01
-    out, status = SafetyLayer(jaka, CFG).filter(np.zeros(6), q, 0.0, 0.0, 0.0, 0.0)
-    assert Stop.JOINT_MARGIN in status.reasons and "joint3" in status.detail
+def test_a_stale_input_brakes_and_motion_resumes_once_fresh(jaka):
+    safety = SafetyLayer(jaka, CFG)
+    out = np.zeros(6)
+    for k in range(10):
+        fresh(safety, PERIOD * k)
+        out, status = safety.filter(np.full(6, 0.2), Q_START, PERIOD * k)
+    assert status.ok and np.allclose(out, 0.2)
+    speeds = []
+    for k in range(10, 20):  # the image stream stops
+        t = PERIOD * k
+        safety.receive("range", t, t), safety.receive("joints", t, t)
+        out, status = safety.filter(np.full(6, 0.2), Q_START, t)
+        speeds.append(out[0])
+    assert Stop.STALE_IMAGE in status.reasons and not status.latched and "old" in status.detail
+    assert speeds[-1] == 0.0 and np.all(np.diff(speeds) <= 1e-12)
+    fresh(safety, 0.8)
+    out, status = safety.filter(np.full(6, 0.2), Q_START, 0.8)
+    assert status.ok and 0.0 < out[0] <= ACCEL * PERIOD + 1e-12  # ramped, not a jump
+
+
+@pytest.mark.parametrize("command", [np.zeros(5), np.zeros(7), np.zeros((2, 6)), "fast", None, [1, 2, "x", 4, 5, 6],
+                                     np.full(6, 1j), object()])
+def test_a_command_of_the_wrong_shape_latches_a_stop_with_its_reason(jaka, command):
+    safety = SafetyLayer(jaka, CFG)
+    fresh(safety, 0.0)
+    out, status = safety.filter(command, Q_START, 0.0)
+    assert not np.any(out) and status.latched and Stop.BAD_COMMAND in status.reasons
+    assert "command" in status.detail and "6" in status.detail
+
+
+def test_hostile_command_streams_never_cross_a_joint_limit_or_leave_the_box(jaka):
+    """2000 seeded streams of random and adversarial commands on an ideal velocity-tracking arm (jittered
+    intervals): no joint past its hard limit, the camera never outside the box, every step inside the
+    acceleration limit over its interval."""
+    rng = np.random.default_rng(3)
+    lim = jaka.limits
+    box_half = 0.12
+    worst_outside, worst_accel = 0.0, 0.0
+    for case in range(2000):
+        q = rng.uniform(lim.q_min_rad + 0.1, lim.q_max_rad - 0.1)
+        p0 = (jaka.T_base_ee(q) @ CFG.hand_eye.T_ee_cam)[:3, 3]
+        cfg = from_dict({"safety": {"workspace_min_m": list(p0 - box_half), "workspace_max_m": list(p0 + box_half)}})
+        safety = SafetyLayer(jaka, cfg)
+        t, last = 0.0, np.zeros(6)
+        style = case % 3
+        for k in range(40):
+            if style == 0:    # random, full scale
+                wanted = rng.uniform(-1, 1, 6) * lim.qd_max_rad_s
+            elif style == 1:  # one joint flat out towards its nearest limit
+                j = int(np.argmin(np.minimum(q - lim.q_min_rad, lim.q_max_rad - q)))
+                wanted = np.zeros(6)
+                wanted[j] = lim.qd_max_rad_s[j] * (1 if lim.q_max_rad[j] - q[j] < q[j] - lim.q_min_rad[j] else -1)
+            else:             # a steady random direction
+                wanted = (rng.uniform(-1, 1, 6) if k == 0 else wanted)
+                wanted = wanted / np.max(np.abs(wanted)) * lim.qd_max_rad_s
+            dt = PERIOD * rng.uniform(0.8, 1.2)
+            fresh(safety, t)
+            out, _ = safety.filter(wanted, q, t)
+            worst_accel = max(worst_accel, float(np.max(np.abs(out - last))) / (dt if k else PERIOD))
+            q = q + out * dt  # the arm runs this command until the next one
+            t += dt
+            last = out
+            assert np.all(q >= lim.q_min_rad) and np.all(q <= lim.q_max_rad), (case, k, q)
+            p = (jaka.T_base_ee(q) @ CFG.hand_eye.T_ee_cam)[:3, 3]
+            worst_outside = max(worst_outside, float(np.max(np.abs(p - p0))) - box_half)
+    assert worst_outside <= 0.0, worst_outside
+    # A step follows the layer's own measured interval, and the arm then ran for the jittered one: the
+    # acceleration over the interval that preceded the step stays inside 1.2 / 0.8 of the limit.
+    assert worst_accel <= ACCEL * 1.5 + 1e-9
+
+
+def test_the_safety_parameters_are_config_values_refused_by_name():
+    with pytest.raises(ConfigError, match="safety.workspace_max_m"):
+        from_dict({"safety": {"workspace_min_m": [0.0, 0.0, 0.0], "workspace_max_m": [0.1, -0.1, 0.1]}})
+    with pytest.raises(ConfigError, match="safety.max_input_age_s"):
+        from_dict({"safety": {"max_input_age_s": -1.0}})
+    with pytest.raises(ConfigError, match="safety.max_input_age_s"):
+        from_dict({"safety": {"max_input_age_s": 0.01}})  # shorter than a control period
+
+
+def test_the_loop_drops_a_refused_joint_state_with_its_reason(jaka):
+    loop = PickLoop(Servo(jaka, CFG), SafetyLayer(jaka, CFG))
+    first = loop.cycle(Inputs(0.0, JointReading(Q_START, 0.0)))
+    assert first.dropped == ()
+    again = loop.cycle(Inputs(0.04, JointReading(Q_START, 0.0)))
+    assert again.dropped and "not newer" in again.dropped[0]
+    future = loop.cycle(Inputs(0.08, JointReading(Q_START, 5.0)))
+    assert future.dropped and "ahead of the clock" in future.dropped[0]

@@ -83,11 +83,11 @@ def malformed_messages(joint_names) -> list[tuple[str, object]]:
 
 
 def frame_messages(sim, joint_names, t0: float):
-    """The good messages of each next simulated frame, stamped one control period apart."""
+    """The stamp and good messages of each next simulated frame, stamped one control period apart."""
     t = t0
     while True:
         t += CFG.control.period_s
-        yield good_messages(sim.sense(), joint_names, t)
+        yield t, good_messages(sim.sense(), joint_names, t)
 
 
 class Garbage:
@@ -147,10 +147,13 @@ def ros_context():
 
 
 class InProcessNode:
-    """The real node, its callbacks called directly; every command it publishes is recorded."""
+    """The real node, its callbacks called directly, on a clock the test sets (``t``, s: the simulated
+    time, on which the messages are stamped); every command it publishes is recorded."""
 
     def __init__(self, context) -> None:
         self.node = FruitservoNode(cfg=CFG, context=context)
+        self.t = 0.0
+        self.node.now_s = lambda: self.t
         self.commands: list[np.ndarray] = []
         self.errors: list[str] = []
         publish = self.node._cmd_pub.publish
@@ -193,17 +196,17 @@ def test_malformed_and_garbage_messages_idle_and_moving(ros_context, jaka):
         for _ in range(300):
             node.feed(*garbage.message())
             fed += 1
-        t = 1000.0
+        t = node.t = 1000.0
         for _ in range(3):
             frame = sim.sense()
-            t += CFG.control.period_s
+            t = node.t = t + CFG.control.period_s
             for kind, msg in good_messages(frame, jaka.joint_names, t).items():
                 node.feed(kind, msg)
         assert node.start()
         moving = False
         for cycle in range(60):          # moving: a pick with garbage and malformed messages between frames
             frame = sim.sense()
-            t += CFG.control.period_s
+            t = node.t = t + CFG.control.period_s
             for kind, msg in good_messages(frame, jaka.joint_names, t).items():
                 node.feed(kind, msg)
             sim.apply(node.commands[-1])
@@ -216,7 +219,7 @@ def test_malformed_and_garbage_messages_idle_and_moving(ros_context, jaka):
             fed += 1
     assert fed >= 1000
     assert node.errors == []  # every bad message was refused with a reason, none reached an internal error
-    assert moving and node.node.servo.status.value in ("running", "reached")
+    assert moving and node.node.loop.servo.status.value in ("running", "reached")
     assert sum(node.node.refusals.values()) >= 900 and node.node.last_refusal
     _check_commands(node.commands, jaka.limits.qd_max_rad_s)
     print(f"\n{fed} bad messages ({len(malformed)} malformed kinds, the rest seeded garbage), idle and moving: "
@@ -232,7 +235,8 @@ def test_stop_then_start_does_not_move_and_camera_info_while_braking_changes_not
         stream = frame_messages(sim, jaka.joint_names, 2000.0)
 
         def cycle():
-            for kind, msg in next(stream).items():
+            node.t, messages = next(stream)
+            for kind, msg in messages.items():
                 node.feed(kind, msg)
             sim.apply(node.commands[-1])
 
@@ -274,7 +278,9 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(bench_context
             "image": bench.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data),
             "info": bench.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)}
     commands, statuses = [], []
-    bench.create_subscription(Float64MultiArray, "/velocity_controller/commands", lambda m: commands.append(np.array(m.data)), 50)
+    received = []  # when each command arrived, monotonic s
+    bench.create_subscription(Float64MultiArray, "/velocity_controller/commands",
+                              lambda m: (commands.append(np.array(m.data)), received.append(time.monotonic())), 50)
     bench.create_subscription(String, "/fruitservo/status", lambda m: statuses.append(json.loads(m.data)), 50)
     start = bench.create_client(Trigger, "/fruitservo/start_pick")
     executor = SingleThreadedExecutor(context=context)
@@ -288,10 +294,8 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(bench_context
 
     scenario = sim_scenario("paper-nonsingular", jaka, CFG, seed=0)
     with scenario.make_sim(jaka, CFG) as sim:
-        stream = frame_messages(sim, jaka.joint_names, 3000.0)
-
-        def publish_frame():
-            msgs = next(stream)
+        def publish_frame():  # stamped on the node's clock: the wall clock
+            msgs = good_messages(sim.sense(), jaka.joint_names, bench.get_clock().now().nanoseconds * 1e-9)
             pubs["joints"].publish(msgs["joints"])
             pubs["range"].publish(msgs["range"])
             spin(0.005)
@@ -321,11 +325,14 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(bench_context
         spin(1.0)
     after = commands[n_before:]
     assert after and not np.any(after[-1]), "the last command on the topic is not zero"
-    step = CFG.limits.joint_accel_rad_s2 * CFG.control.period_s
-    previous = moving
-    for qd in after:
-        assert np.max(np.abs(qd - previous)) <= step + 1e-9  # braked inside the acceleration limit
-        previous = qd
+    # Braked inside the acceleration limit over the time between commands (the node steps over its
+    # measured interval: up to two periods), with 10 ms for the delivery's jitter.
+    accel, period = CFG.limits.joint_accel_rad_s2, CFG.control.period_s
+    previous, t_previous = moving, received[n_before - 1]
+    for qd, t in zip(after, received[n_before:]):
+        allowed = accel * min(max(t - t_previous + 0.01, period), 2.0 * period)
+        assert np.max(np.abs(qd - previous)) <= allowed + 1e-9
+        previous, t_previous = qd, t
     assert any(s.get("refused") for s in statuses)
     print(f"\n{signal.Signals(signum).name} at {np.max(np.abs(moving)):.3f} rad/s: {len(after)} braking commands, last {after[-1].tolist()}")
     executor.remove_node(bench)

@@ -94,17 +94,17 @@ class ModbusLaser:
                 self._client.connect()
             response = read(p.register, count=p.registers, device_id=p.unit_id)
         except ModbusException as exc:  # timeouts and bad frames (CRC) end up here
-            return RangeReading(None, stamp, f"no valid reply: {exc}")
+            return RangeReading(None, stamp, f"no valid reply: {exc}", answered=False)
         except OSError as exc:  # the port vanished; the next read reconnects
             self._client.close()
-            return RangeReading(None, stamp, f"port lost: {exc}")
+            return RangeReading(None, stamp, f"port lost: {exc}", answered=False)
         if response.isError():
-            return RangeReading(None, stamp, f"Modbus exception reply: {response}")
+            return RangeReading(None, stamp, f"Modbus exception reply: {response}", answered=False)
         wrong = check_register_reply(bytes(self._reply), p.unit_id, function, p.registers)
         if wrong:
-            return RangeReading(None, stamp, wrong)
+            return RangeReading(None, stamp, wrong, answered=False)
         if time.monotonic() - stamp > p.max_age_s:
-            return RangeReading(None, stamp, f"stale: the reply took {time.monotonic() - stamp:.3f} s")
+            return RangeReading(None, stamp, f"stale: the reply took {time.monotonic() - stamp:.3f} s", answered=False)
         words = list(response.registers)
         raw = words[0] if p.registers == 1 else (words[0] << 16) | words[1]
         bits = 16 * p.registers
@@ -196,16 +196,16 @@ class AsciiLaser:
             chunk = self._serial.read(self._serial.in_waiting or 1)
         except (OSError, self._serial_module.SerialException) as exc:
             self._close_port()
-            return RangeReading(None, now, f"port lost: {exc}")
+            return RangeReading(None, now, f"port lost: {exc}", answered=False)
         arrived_after, self._drained_s = self._drained_s, now
         dropped = self._take(chunk, arrived_after)
         if self._newest is None:
-            return RangeReading(None, now, dropped or "no line received yet")
+            return RangeReading(None, now, dropped or "no line received yet", answered=False)
         line, stamp = self._newest
         if now - stamp > p.max_age_s:
-            return RangeReading(None, now, f"stale: last line {now - stamp:.3f} s old")
+            return RangeReading(None, now, f"stale: last line {now - stamp:.3f} s old", answered=False)
         if line.value is None:
-            return RangeReading(None, stamp, line.reason)
+            return RangeReading(None, stamp, line.reason, answered=False)
         return validated_range(line.value * p.scale_m, stamp, p.min_m, p.max_m)
 
     def _take(self, chunk: bytes, stamp: float) -> str:

@@ -1,27 +1,49 @@
-"""What the servo loop needs of the hardware, whatever drives it (simulator, ROS 2, serial, USB)."""
+"""What the pick loop needs of the hardware, whatever drives it (simulator, ROS 2, serial, USB).
+
+Every reading carries the stamp of the instant it describes, on the loop's clock (``Clock``):
+the safety layer refuses stamps from the future, repeated or out of order, and stops the arm on
+an input whose newest stamp is too old.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Protocol
 
+from fruitservo.control.servo import FruitObservation
 from fruitservo.geometry import Array
 
 
 @dataclass(frozen=True, slots=True)
 class RangeReading:
-    """One laser reading: a distance in m, or ``None`` with the reason; the monotonic stamp in s."""
+    """One laser reading: a distance in m, or ``None`` with the reason; the stamp in s.
+
+    ``answered`` is False when the sensor gave nothing (a timeout, a lost port, a garbled or stale
+    reply): such a reading does not keep the laser's stream fresh. A sensor that answers "no target in
+    range" has answered."""
 
     range_m: float | None
     stamp_s: float
     reason: str = ""
+    answered: bool = True
 
 
 @dataclass(frozen=True, slots=True)
 class CameraFrame:
-    """One camera image (RGB, H x W x 3 uint8, undistorted where the camera knows its distortion)."""
+    """One camera image (RGB, H x W x 3 uint8, undistorted where the camera knows its distortion) and its stamp.
 
-    rgb: Array
+    A simulator that projects the fruit analytically gives the ``observation`` instead of an image."""
+
+    rgb: Array | None
+    stamp_s: float
+    observation: FruitObservation | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class JointReading:
+    """The arm's joint angles (rad) and their stamp (s)."""
+
+    q_rad: Array
     stamp_s: float
 
 
@@ -42,14 +64,15 @@ class Camera(Protocol):
 class ArmInterface(Protocol):
     """A velocity-commanded arm: joint angles in, joint velocities out."""
 
-    def joint_state(self) -> tuple[Array, float] | None: ...
+    def joint_state(self) -> JointReading | None: ...
     def command(self, qd_rad_s: Array) -> None: ...
 
 
 class Clock(Protocol):
-    """Monotonic time in s."""
+    """The loop's clock, s: monotonic on hardware, the simulated time in a simulator."""
 
     def now(self) -> float: ...
+    def wait_until(self, t_s: float) -> None: ...
 
 
 def validated_range(value_m: float | None, stamp_s: float, min_m: float, max_m: float, reason: str = "") -> RangeReading:

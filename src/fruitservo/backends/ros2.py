@@ -6,9 +6,12 @@ Subscribes ``sensor_msgs/Image`` (or ``CompressedImage``), ``sensor_msgs/CameraI
 (``std_msgs/String``) with the servo's stage, errors, status, the safety layer's reasons and the
 cycle latency. Services ``~/start_pick``, ``~/stop`` and ``~/reset`` (``std_srvs/Trigger``).
 
-Each image runs one cycle: perception, ``Servo.step`` and the safety layer. A wall-clock watchdog
-timer at the control period keeps publishing decelerating commands when the images stop, so a
-velocity controller never keeps an old command.
+Each image runs one cycle of the pick loop (``fruitservo.loop.PickLoop``: perception, ``Servo.step``
+and the safety layer) on the node's clock, with the joint state and range that arrived since the
+last. Header stamps must be on that clock (ROS time; ``use_sim_time`` with a simulator): the safety
+layer refuses stamps from the future, repeated or out of order, and stops the arm on a stale input.
+A watchdog timer at the control period runs the loop without an image when the images stop, so
+the safety layer brakes and a velocity controller never keeps an old command.
 
 No message can stop the node: each is checked (``backends.ros_messages``) and a bad one is
 refused with its reason on the status topic, while the node goes on commanding rest or the pick.
@@ -34,6 +37,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -42,14 +46,16 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState, Rang
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from fruitservo.backends.protocols import CameraFrame, JointReading, RangeReading
 from fruitservo.backends.ros_messages import (
-    MessageRefused, StampCheck, camera_from_info, compressed_to_rgb, image_to_rgb, joint_positions, range_m, stamp_s,
+    MessageRefused, camera_from_info, compressed_to_rgb, image_to_rgb, joint_positions, range_m, stamp_s,
 )
-from fruitservo.backends.safety import SafetyLayer, SafetyParams, SafetyStatus, never
-from fruitservo.config import FruitservoConfig, load_config
-from fruitservo.robot import DEFAULT_ARM
-from fruitservo.control.servo import Servo, Status
+from fruitservo.backends.safety import SafetyLayer
+from fruitservo.config import FruitservoConfig, from_dict, load_config
+from fruitservo.control.servo import Servo
+from fruitservo.loop import Inputs, PickLoop
 from fruitservo.perception.factory import make_perception
+from fruitservo.robot import DEFAULT_ARM
 from fruitservo.robot.arm import load_arm
 
 
@@ -91,7 +97,8 @@ def guarded_service(callback: Callable[..., Any]) -> Callable[..., Any]:
 
 
 class FruitservoNode(Node):
-    """The same ``Servo`` as the simulator, between ROS topics."""
+    """The pick loop (``fruitservo.loop.PickLoop``) between ROS topics: the same servo and safety layer as
+    the simulator's."""
 
     def __init__(self, cfg: FruitservoConfig | None = None, context: rclpy.context.Context | None = None) -> None:
         super().__init__("fruitservo", context=context)
@@ -99,26 +106,22 @@ class FruitservoNode(Node):
             "config_file": "", "arm": DEFAULT_ARM, "image_topic": "/camera/image_raw", "compressed": False,
             "camera_info_topic": "/camera/camera_info", "range_topic": "/laser/range",
             "joint_state_topic": "/joint_states", "command_topic": "/velocity_controller/commands",
-            "joint_names": [""], "max_input_age_s": 0.1, "watch_range": True, "autostart": False,
+            "joint_names": [""], "autostart": False,
         }
         for name, default in p.items():
             self.declare_parameter(name, default)
         get = lambda name: self.get_parameter(name).value  # noqa: E731
-        self.cfg = cfg or load_config(get("config_file") or None)
+        self.cfg = with_safety_parameters(self, cfg or load_config(get("config_file") or None))
         self.arm = load_arm(get("arm"))
         names = [n for n in get("joint_names") if n]
         self.joint_names = tuple(names) if names else self.arm.joint_names
-        self.safety_params = SafetyParams(max_input_age_s=get("max_input_age_s"), watch_range=get("watch_range"))
-        self.safety = SafetyLayer(self.arm, self.cfg, self.safety_params)  # built once: only ~/reset clears it
-        self._build_servo()
-        self.active = bool(get("autostart"))
-        self._q: np.ndarray | None = None
-        self._t_joints_s = -math.inf   # stamp of the newest joint state (its header)
-        self._stamps = {"image": StampCheck(self.safety_params.max_input_age_s),
-                        "joints": StampCheck(self.safety_params.max_input_age_s)}
-        self._range: float | None = None
-        self._rx = {"image": never(), "range": never(), "joints": never()}  # receipt times, monotonic
-        self._last_cycle_s = never()
+        # One safety layer for the node's life: only ~/reset clears its latches, new intrinsics keep it.
+        self.loop = PickLoop(Servo(self.arm, self.cfg), SafetyLayer(self.arm, self.cfg), make_perception(self.cfg),
+                             active=bool(get("autostart")))
+        self._joints: JointReading | None = None  # the newest reading not yet given to a cycle
+        self._range: RangeReading | None = None
+        self._q_known = False
+        self._last_cycle_s = -math.inf  # the node clock's time of the last cycle
         self._intrinsics_seen = (self.cfg.camera, 0)  # last CameraInfo intrinsics and how often in a row
         self.refusals: Counter[str] = Counter()
         self.last_refusal = ""
@@ -135,14 +138,20 @@ class FruitservoNode(Node):
         self.create_service(Trigger, "~/start_pick", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(Trigger, "~/reset", self._srv_reset)
-        self.create_timer(self.cfg.control.period_s, self._watchdog)
+        # The watchdog's timer runs on the steady clock (a timer on simulated time waits for /clock).
+        self.create_timer(self.cfg.control.period_s, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"fruitservo ready: {self.arm.name}, method {self.cfg.control.method}, "
                                f"commands on {get('command_topic')} for {list(self.joint_names)}")
 
-    def _build_servo(self) -> None:
-        """A fresh servo and perception chain for the current intrinsics (never a fresh safety layer)."""
-        self.servo = Servo(self.arm, self.cfg)
-        self.perception = make_perception(self.cfg.perception, self.cfg.camera)
+    @property
+    def safety(self) -> SafetyLayer:
+        """The arm's safety layer."""
+        assert self.loop.safety is not None
+        return self.loop.safety
+
+    def now_s(self) -> float:
+        """The node's clock (ROS time: the wall clock, or /clock with use_sim_time), s; header stamps are on it."""
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def refuse(self, source: str, reason: str) -> None:
         """A message that could not be used: counted, reported in the status, logged now and then."""
@@ -150,28 +159,26 @@ class FruitservoNode(Node):
         self.last_refusal = f"{source}: {reason}"
         if self.refusals[source] in (1, 10, 100) or self.refusals[source] % 1000 == 0:
             self.get_logger().warning(f"refused ({self.refusals[source]} so far): {self.last_refusal}")
-        self._publish_status({"active": self.active, "refused": self.last_refusal, "refusals": dict(self.refusals)})
+        self._publish_status({"active": self.loop.active, "refused": self.last_refusal, "refusals": dict(self.refusals)})
 
     def internal_error(self, source: str, exc: BaseException) -> None:
         """An error of our own inside a callback: stop the pick (latched until reset), keep the node alive."""
-        self.safety.estop(f"internal error in {source}: {type(exc).__name__}: {exc}")
-        self.active = False
+        self.loop.stop(f"internal error in {source}: {type(exc).__name__}: {exc}")
         self.get_logger().error(f"{source}: {''.join(traceback.format_exception(exc))}")
         self._publish_status({"active": False, "error": f"{source}: {type(exc).__name__}: {exc}"})
 
     def brake_to_rest(self, why: str) -> None:
         """Latch a stop and publish decelerating commands at the control period until the arm is at rest,
-        then a zero command: what the node leaves on the controller's topic when it exits."""
-        self.safety.estop(why)
-        self.active = False
-        q = self._q if self._q is not None else np.zeros(self.arm.n_joints)
+        then a zero command: what the node leaves on the controller's topic when it exits. The loop's
+        clock is advanced by the period slept (the node's own clock may be simulated and stopped)."""
+        self.loop.stop(why)
+        now, period = self.now_s(), self.cfg.control.period_s
         for _ in range(1000):
             if not self.safety.output.any():
                 break
-            out, _ = self.safety.filter(np.zeros(self.arm.n_joints), q, time.monotonic(), self._rx["image"],
-                                        self._rx["range"], self._rx["joints"])
-            self._publish(out)
-            time.sleep(self.cfg.control.period_s)
+            now += period
+            self._publish(self.loop.cycle(Inputs(now)).command_rad_s)
+            time.sleep(period)
         self._publish(np.zeros(self.arm.n_joints))
 
     # --- inputs -----------------------------------------------------------------------------------
@@ -181,7 +188,7 @@ class FruitservoNode(Node):
         if camera == self.cfg.camera:
             self._intrinsics_seen = (camera, 0)
             return
-        if self.active or self.safety.output.any():
+        if self.loop.active or self.safety.output.any():
             raise MessageRefused("new intrinsics are taken only while idle and at rest")
         seen, count = self._intrinsics_seen
         count = count + 1 if seen == camera else 1
@@ -189,76 +196,58 @@ class FruitservoNode(Node):
         if count < INTRINSICS_CONFIRMATIONS:
             return  # one garbled message must not replace the intrinsics: wait for the same ones again
         self.cfg = dataclasses.replace(self.cfg, camera=camera)
-        self._build_servo()
+        self.loop.servo, self.loop.perception = Servo(self.arm, self.cfg), make_perception(self.cfg)
         self.get_logger().info(f"intrinsics from CameraInfo: f {camera.f_px:.2f} px, principal point "
                                f"({camera.u0_px:.1f}, {camera.v0_px:.1f}), {camera.width_px} x {camera.height_px}")
 
     @guarded
     def _on_range(self, msg: Range) -> None:
-        self._range = None
-        self._range = range_m(msg)
-        self._rx["range"] = time.monotonic()
+        self._range = RangeReading(range_m(msg), stamp_s(msg.header))
 
     @guarded
     def _on_joints(self, msg: JointState) -> None:
-        received = time.monotonic()
         lim = self.arm.limits
         q = joint_positions(msg, self.joint_names, lim.q_min_rad, lim.q_max_rad, JOINT_LIMIT_TOLERANCE_RAD)
-        t = stamp_s(msg.header)
-        self._stamps["joints"].check(t, received)
-        self._q, self._t_joints_s = q, t
-        self._rx["joints"] = received
+        self._joints = JointReading(q, stamp_s(msg.header))
+        self._q_known = True
 
     @guarded
     def _on_image(self, msg: Image | CompressedImage) -> None:
         received = time.monotonic()
         t = stamp_s(msg.header)
         decode = compressed_to_rgb if isinstance(msg, CompressedImage) else image_to_rgb
-        rgb = decode(msg, self.cfg.camera)
-        self._stamps["image"].check(t, received)
-        self._rx["image"] = received
-        self._cycle(rgb, t, received)
+        self._cycle(CameraFrame(decode(msg, self.cfg.camera), t), received)
 
     # --- the cycle --------------------------------------------------------------------------------
-    def _cycle(self, rgb: np.ndarray, image_stamp_s: float, received_s: float) -> None:
-        """One servo cycle on a new image."""
-        if self._q is None:
+    def _cycle(self, frame: CameraFrame | None, received_mono_s: float) -> None:
+        """One pass of the pick loop on what arrived since the last one."""
+        if not self._q_known:
             self._publish(np.zeros(self.arm.n_joints))
-            self._publish_status({"active": self.active, "waiting": "no joint state received yet"})
+            self._publish_status({"active": self.loop.active, "waiting": "no joint state received yet"})
             return
-        qd, telemetry = np.zeros(self.arm.n_joints), None
-        if self.active:
-            observation = self.perception.observe(rgb, image_stamp_s)
-            qd, telemetry = self.servo.step(observation, self._range, self._q, max(self._t_joints_s, image_stamp_s))
-        out, safety = self._send(qd)
-        latency_ms = (time.monotonic() - received_s) * 1e3
+        inputs = Inputs(self.now_s(), self._joints, frame, self._range)
+        self._joints = self._range = None
+        cycle = self.loop.cycle(inputs)
+        self._publish(cycle.command_rad_s)
+        self._last_cycle_s = inputs.now_s
+        latency_ms = (time.monotonic() - received_mono_s) * 1e3
         self.latencies_ms.append(latency_ms)
-        status = {"active": self.active, "image_stamp_s": image_stamp_s, "latency_ms": latency_ms,
-                  "safety": [str(r) for r in safety.reasons], "safety_detail": safety.detail,
-                  "command": [float(x) for x in out], "refusals": dict(self.refusals)}
-        if telemetry is not None:
-            status |= {"status": str(telemetry.status), "detail": telemetry.detail, "stage": str(telemetry.stage or ""),
-                       "du_px": telemetry.du_px, "dv_px": telemetry.dv_px, "e_px": telemetry.e_px, "z_m": telemetry.z_m}
-            if telemetry.status is not Status.RUNNING and not np.any(out):
-                self.active = False
+        status = {"active": self.loop.active, "image_stamp_s": None if frame is None else frame.stamp_s,
+                  "latency_ms": latency_ms, "safety": [str(r) for r in cycle.safety.reasons],
+                  "safety_detail": cycle.safety.detail, "command": [float(x) for x in cycle.command_rad_s],
+                  "dropped": list(cycle.dropped), "refusals": dict(self.refusals)}
+        t = cycle.telemetry
+        if t is not None:
+            status |= {"status": str(t.status), "detail": t.detail, "stage": str(t.stage or ""),
+                       "du_px": t.du_px, "dv_px": t.dv_px, "e_px": t.e_px, "z_m": t.z_m}
         self._publish_status(status)
-
-    def _send(self, qd: np.ndarray) -> tuple[np.ndarray, SafetyStatus]:
-        """The command through the safety layer to the controller."""
-        out, safety = self.safety.filter(qd, self._q, time.monotonic(), self._rx["image"], self._rx["range"],
-                                         self._rx["joints"])
-        self._publish(out)
-        self._last_cycle_s = time.monotonic()
-        return out, safety
 
     @guarded
     def _watchdog(self) -> None:
-        """No cycle for a while (images stopped): brake through the safety layer and keep publishing, so
-        the controller never runs on an old command."""
-        if self._q is not None and time.monotonic() - self._last_cycle_s > self.safety_params.max_input_age_s:
-            out, safety = self._send(np.zeros(self.arm.n_joints))
-            self._publish_status({"active": self.active, "safety": [str(r) for r in safety.reasons],
-                                  "safety_detail": safety.detail, "command": [float(x) for x in out]})
+        """No cycle for a while (images stopped): run the loop without an image, so the safety layer brakes
+        and the controller never runs on an old command."""
+        if self.now_s() - self._last_cycle_s > self.cfg.safety.max_input_age_s:
+            self._cycle(None, time.monotonic())
 
     def _publish_status(self, status: dict) -> None:
         msg = String()
@@ -273,35 +262,32 @@ class FruitservoNode(Node):
     # --- services ---------------------------------------------------------------------------------
     @guarded_service
     def _srv_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.safety.output.any():
-            response.success, response.message = False, "the arm is still moving"
-        elif self.safety.latched:
-            response.success, response.message = False, f"stopped and latched ({self.safety.latched}): call ~/reset first"
-        else:
-            self._build_servo()
-            self.active = True
-            response.success, response.message = True, "pick started"
+        why = self.loop.start()
+        response.success, response.message = not why, why or "pick started"
         return response
 
     @guarded_service
     def _srv_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.safety.estop("stop service")
-        self.active = False
+        self.loop.stop("stop service")
         response.success, response.message = True, "stopping: decelerating to rest, latched until reset"
         return response
 
     @guarded_service
     def _srv_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.safety.output.any():
-            response.success, response.message = False, "the arm is still moving"
-            return response
-        self.active = False
-        self.safety.reset()
-        for check in self._stamps.values():
-            check.reset()
-        self._build_servo()
-        response.success, response.message = True, "reset: idle, safety latches cleared"
+        why = self.loop.reset()
+        response.success, response.message = not why, why or "reset: idle, safety latches cleared"
         return response
+
+
+def with_safety_parameters(node: Node, cfg: FruitservoConfig) -> FruitservoConfig:
+    """``cfg`` with the node's ``safety.*`` parameters (declared with the config's values as defaults),
+    validated like the config file: a bad value raises ``ConfigError`` naming the key."""
+    values = {}
+    for f in dataclasses.fields(cfg.safety):
+        default = getattr(cfg.safety, f.name)
+        value = node.declare_parameter(f"safety.{f.name}", list(default) if isinstance(default, tuple) else default).value
+        values[f.name] = list(value) if isinstance(value, (list, tuple)) else value
+    return from_dict({"safety": values}, cfg)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -32,34 +32,6 @@ def stamp_s(header: object) -> float:
     return sec + nanosec * 1e-9
 
 
-class StampCheck:
-    """The stamps of one stream must move forward, and not faster than the messages arrive.
-
-    A stamp is refused when it is not newer than the last accepted one (a repeated or reordered
-    message) or when it has advanced more than ``tolerance_s`` beyond the time that passed between
-    the two arrivals (a future-dated or garbage stamp, which would otherwise count as fresh for ever).
-    """
-
-    def __init__(self, tolerance_s: float) -> None:
-        self.tolerance_s = tolerance_s
-        self.last: tuple[float, float] | None = None  # (stamp, arrival) of the last accepted message
-
-    def check(self, stamp: float, arrival_s: float) -> None:
-        """Accept ``stamp`` (s) received at ``arrival_s`` (monotonic s), or raise ``MessageRefused``."""
-        if self.last is not None:
-            last_stamp, last_arrival = self.last
-            if stamp <= last_stamp:
-                raise MessageRefused(f"stamp {stamp:.6f} s is not newer than the last one ({last_stamp:.6f} s)")
-            ahead = (stamp - last_stamp) - (arrival_s - last_arrival)
-            if ahead > self.tolerance_s:
-                raise MessageRefused(f"stamp {stamp:.6f} s runs {ahead:.3f} s ahead of its arrival")
-        self.last = (stamp, arrival_s)
-
-    def reset(self) -> None:
-        """Forget the stream (after a reset, a source may restart its clock)."""
-        self.last = None
-
-
 def _expect_size(width: int, height: int, camera: CameraParams) -> None:
     if (width, height) != (camera.width_px, camera.height_px):
         raise MessageRefused(f"image of {width} x {height} px, the camera's intrinsics are for "

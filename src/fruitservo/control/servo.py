@@ -31,7 +31,7 @@ from fruitservo.control.stages import DepthPlan, Method, Stage, plan_depth_and_s
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
 from fruitservo.estimation.size import FruitSize, measure_size
-from fruitservo.geometry import Array, T_from_xyz_rpy, rot_about, transform_point
+from fruitservo.geometry import Array, rot_about, transform_point
 from fruitservo.robot.arm import Arm
 from fruitservo.robot.reach import Reach, goal_pose, view_pose
 
@@ -141,7 +141,7 @@ class Servo:
     def __init__(self, arm: Arm, cfg: FruitservoConfig) -> None:
         self.arm, self.cfg = arm, cfg
         self.method = Method(cfg.control.method)
-        self.T_ee_cam = T_from_xyz_rpy(cfg.hand_eye.xyz_m, cfg.hand_eye.rpy_rad)
+        self.T_ee_cam = cfg.hand_eye.T_ee_cam
         self._qd_max = arm.limits.qd_max_rad_s * cfg.limits.joint_speed_fraction
         self._limiter = JointLimiter(self._qd_max, cfg.limits.joint_accel_rad_s2, cfg.limits.joint_jerk_rad_s3)
         self._profile = ApproachProfile(cfg.fast, cfg.control.stop_tolerance_m)

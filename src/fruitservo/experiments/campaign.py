@@ -96,27 +96,18 @@ def _arm(name: str):  # one model per worker process
 
 def run_one(spec: CampaignSpec, index: int) -> dict:
     """Run trial ``index`` of a campaign and return its table row (plain values only)."""
-    from fruitservo.control.servo import Servo
-    from fruitservo.loop import run_trial
     from fruitservo.metrics import summarize
+    from fruitservo.runs import pick_trial
+    from fruitservo.sim.scenarios import point_scenario, sim_scenario
 
     cfg = spec.resolved_config()
     arm = _arm(spec.arm)
     seed = trial_seed(spec.seed, index)
-    if spec.engine == "point":
-        from fruitservo.sim.scenarios import point_scenario
-
-        scenario = point_scenario(spec.scenario, arm, cfg, seed, randomize=True)
-        record = run_trial(scenario.point_sim(arm, cfg), Servo(arm, cfg))
-    elif spec.engine == "mujoco":
-        from fruitservo.perception.factory import make_perception
-        from fruitservo.sim.scenarios import sim_scenario
-
-        scenario = sim_scenario(spec.scenario, arm, cfg, seed, randomize=True)
-        with scenario.make_sim(arm, cfg) as sim:
-            record = run_trial(sim, Servo(arm, cfg), make_perception(cfg.perception, cfg.camera))
-    else:
+    if spec.engine not in ENGINES:
         raise ValueError(f"unknown engine {spec.engine!r}: one of {', '.join(ENGINES)}")
+    make = point_scenario if spec.engine == "point" else sim_scenario
+    scenario = make(spec.scenario, arm, cfg, seed, randomize=True)
+    record = pick_trial(arm, cfg, scenario)
     summary = summarize(record, cfg).as_dict()
     row = {"trial": index, "seed": seed}
     row |= {k: float(v) for k, v in sorted(scenario.draws.items())}
