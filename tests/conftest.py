@@ -2,6 +2,8 @@ import os
 import subprocess
 import sys
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,10 @@ from fruitservo.control.servo import Servo
 from fruitservo.loop import run_trial
 from fruitservo.robot.arm import load_arm
 from fruitservo.sim.scenarios import paper_nonsingular
+
+# The ROS 2 suite needs rclpy, which lives in its own environment (.venv-ros, run by scripts/test):
+# elsewhere it is not collected at all rather than skipped.
+collect_ignore = [] if importlib.util.find_spec("rclpy") else ["ros2"]
 
 
 @pytest.fixture(scope="session")

@@ -59,7 +59,9 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
 
     arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
     scenario = sim_scenario("paper-nonsingular", arm, cfg)
-    render_ms, cycle_ms, sim_s, wall_s = [], [], 0.0, 0.0
+    render_ms: list[float] = []
+    cycle_ms: list[float] = []
+    sim_s = wall_s = 0.0
     for _ in range(repeats):
         with scenario.make_sim(arm, cfg) as sim:
             for _ in range(20):
@@ -91,7 +93,7 @@ def bench_perception(repeats: int = 30) -> dict[str, dict[str, float]]:
         detectors["yolo"] = dataclasses.replace(cfg.perception, detector="yolo", color_fallback=False)
     for name, perception_params in detectors.items():
         detector = make_detector(perception_params)
-        times = {"detector": [], "segmentation": [], "fit": []}
+        times: dict[str, list[float]] = {"detector": [], "segmentation": [], "fit": []}
         for _ in range(repeats):
             t0 = time.perf_counter()
             boxes = detector.detect(frame)
@@ -187,10 +189,11 @@ def main(repeats: int = 20, campaign: bool = True, json_path: Path | None = None
     """Print every benchmark beside the previous figure of the same machine in ``history``; write the
     record as JSON to ``json_path`` and, with ``record``, append it to ``history``."""
     figures = collect(repeats, campaign)
-    entry = {"date": datetime.date.today().isoformat(), "commit": commit(), "machine": machine(), "repeats": repeats,
+    here = machine()
+    entry = {"date": datetime.date.today().isoformat(), "commit": commit(), "machine": here, "repeats": repeats,
              "figures": figures}
-    before = previous_record(history, entry["machine"]) if history is not None else None
-    print(f"commit {entry['commit']} on {entry['machine']['cpu']} ({entry['machine']['cores']} cores)"
+    before = previous_record(history, here) if history is not None else None
+    print(f"commit {entry['commit']} on {here['cpu']} ({here['cores']} cores)"
           + (f"; previous: commit {before['commit']} of {before['date']}" if before else ""))
     for name, value in figures.items():
         old = (before or {}).get("figures", {}).get(name)

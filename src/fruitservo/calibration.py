@@ -1,4 +1,10 @@
-"""Camera and hand-eye calibration from chessboard images (OpenCV), with residuals to judge them."""
+"""Camera and hand-eye calibration from images of a chessboard or a ChArUco board (OpenCV), with
+residuals to judge them.
+
+A chessboard must be seen whole in a view. A ChArUco board (a chessboard with an ArUco marker in
+each white square) identifies every corner by the markers around it, so a view that shows only
+part of the board, or a board partly hidden, still gives its corners and calibrates.
+"""
 
 from __future__ import annotations
 
@@ -11,22 +17,62 @@ from fruitservo.backends.camera import Intrinsics
 from fruitservo.geometry import Array, invert_T, make_T
 
 CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+MIN_CORNERS = 6  # fewer corners in a view fix no pose
 
 
-def board_points(inner_cols: int, inner_rows: int, square_m: float) -> Array:
-    """The inner corners of a chessboard in its own frame (z = 0), in OpenCV's detection order, m."""
-    grid = np.mgrid[0:inner_cols, 0:inner_rows].T.reshape(-1, 2)
-    return np.column_stack([grid * square_m, np.zeros(len(grid))]).astype(np.float32)
+@dataclass(frozen=True, slots=True)
+class Board:
+    """A calibration target. ``kind`` chessboard: ``cols`` x ``rows`` inner corners; charuco: ``cols`` x ``rows``
+    squares with ArUco markers of ``marker_m`` from OpenCV's predefined ``dictionary``. Squares of ``square_m``."""
+
+    kind: str
+    cols: int
+    rows: int
+    square_m: float
+    marker_m: float = 0.0
+    dictionary: str = "DICT_5X5_100"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("chessboard", "charuco"):
+            raise ValueError(f"board kind {self.kind!r}: chessboard or charuco")
+        if self.cols < 2 or self.rows < 2 or not self.square_m > 0:
+            raise ValueError(f"board of {self.cols} x {self.rows} with {self.square_m} m squares: at least 2 x 2, "
+                             "squares larger than 0")
+        if self.kind == "charuco":
+            if not 0 < self.marker_m < self.square_m:
+                raise ValueError(f"ChArUco marker of {self.marker_m} m: larger than 0, smaller than the square "
+                                 f"({self.square_m} m)")
+            if not hasattr(cv2.aruco, self.dictionary):
+                raise ValueError(f"ArUco dictionary {self.dictionary!r} is not one of OpenCV's (e.g. DICT_5X5_100)")
+
+    def charuco(self) -> cv2.aruco.CharucoBoard:
+        """The OpenCV board object (charuco boards only)."""
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        return cv2.aruco.CharucoBoard((self.cols, self.rows), self.square_m, self.marker_m, dictionary)
 
 
-def find_corners(rgb: Array, inner_cols: int, inner_rows: int) -> Array | None:
-    """Sub-pixel inner corners of the chessboard in an image, or ``None`` if it is not fully seen."""
-    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    found, corners = cv2.findChessboardCorners(gray, (inner_cols, inner_rows),
-                                               cv2.CALIB_CB_ADAPTIVE_THRESH + cv2.CALIB_CB_NORMALIZE_IMAGE)
-    if not found:
+def board_points(board: Board) -> Array:
+    """A chessboard's inner corners in its own frame (z = 0), in OpenCV's detection order, m."""
+    grid = np.mgrid[0:board.cols, 0:board.rows].T.reshape(-1, 2)
+    return np.column_stack([grid * board.square_m, np.zeros(len(grid))]).astype(np.float32)
+
+
+def find_corners(rgb: Array, board: Board) -> tuple[Array, Array] | None:
+    """The board's corners found in an image: (points in the board's frame N x 3, sub-pixel image points
+    N x 1 x 2), or ``None`` when too few are seen (a chessboard: not all of it)."""
+    gray = cv2.cvtColor(np.asarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2GRAY)
+    if board.kind == "chessboard":
+        found, corners = cv2.findChessboardCorners(gray, (board.cols, board.rows),
+                                                   flags=cv2.CALIB_CB_ADAPTIVE_THRESH + cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not found:
+            return None
+        return board_points(board), cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), CRITERIA)
+    charuco = board.charuco()
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(charuco).detectBoard(gray)
+    if corners is None or ids is None or len(ids) < MIN_CORNERS:
         return None
-    return cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), CRITERIA)
+    objects = np.asarray(charuco.getChessboardCorners(), dtype=np.float32)[np.asarray(ids).reshape(-1)]
+    return objects, np.asarray(corners, dtype=np.float32).reshape(-1, 1, 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,14 +85,14 @@ class CameraCalibration:
     rejected: int = 0
 
 
-def calibrate_camera(images: list[Array], inner_cols: int, inner_rows: int, square_m: float) -> CameraCalibration:
-    """Intrinsics from chessboard views (at least 3 with the whole board visible)."""
+def calibrate_camera(images: list[Array], board: Board) -> CameraCalibration:
+    """Intrinsics from views of the board (at least 3 in which it is found)."""
     objects, corners_all = [], []
     for rgb in images:
-        corners = find_corners(rgb, inner_cols, inner_rows)
-        if corners is not None:
-            objects.append(board_points(inner_cols, inner_rows, square_m))
-            corners_all.append(corners)
+        found = find_corners(rgb, board)
+        if found is not None:
+            objects.append(found[0])
+            corners_all.append(found[1])
     if len(corners_all) < 3:
         raise ValueError(f"the board was found in {len(corners_all)} of {len(images)} images: at least 3 are needed")
     h, w = images[0].shape[:2]
@@ -71,15 +117,13 @@ class HandEyeCalibration:
     views: int
 
 
-def board_pose(
-    rgb: Array, intrinsics: Intrinsics, inner_cols: int, inner_rows: int, square_m: float, max_error_px: float = 1.0,
-) -> Array | None:
-    """``T_cam_board`` from one image, or ``None`` if the board is not fully seen or a corner is misdetected
+def board_pose(rgb: Array, intrinsics: Intrinsics, board: Board, max_error_px: float = 1.0) -> Array | None:
+    """``T_cam_board`` from one image, or ``None`` if the board is not found or a corner is misdetected
     (a reprojection error over ``max_error_px``)."""
-    corners = find_corners(rgb, inner_cols, inner_rows)
-    if corners is None:
+    found = find_corners(rgb, board)
+    if found is None:
         return None
-    points = board_points(inner_cols, inner_rows, square_m)
+    points, corners = found
     ok, rvec, tvec = cv2.solvePnP(points, corners, intrinsics.K, intrinsics.dist)
     if not ok:
         return None
@@ -90,13 +134,13 @@ def board_pose(
 
 
 def calibrate_hand_eye(
-    T_base_ee: list[Array], images: list[Array], intrinsics: Intrinsics, inner_cols: int, inner_rows: int,
-    square_m: float, method: int = cv2.CALIB_HAND_EYE_PARK,
+    T_base_ee: list[Array], images: list[Array], intrinsics: Intrinsics, board: Board,
+    method: int = cv2.CALIB_HAND_EYE_PARK,
 ) -> HandEyeCalibration:
     """``T_ee_cam`` (eye in hand) from flange poses and the board seen from each (OpenCV's calibrateHandEye)."""
     poses, boards = [], []
     for T, rgb in zip(T_base_ee, images, strict=True):
-        T_cam_board = board_pose(rgb, intrinsics, inner_cols, inner_rows, square_m)
+        T_cam_board = board_pose(rgb, intrinsics, board)
         if T_cam_board is not None:
             poses.append(np.asarray(T, dtype=float))
             boards.append(T_cam_board)

@@ -7,11 +7,17 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fruitservo.config import METHODS, ConfigError, FruitservoConfig, describe, from_dict, load_config, to_dict
 from fruitservo.robot import DEFAULT_ARM
+
+if TYPE_CHECKING:
+    from fruitservo.calibration import Board
+    from fruitservo.metrics import TrialSummary
+    from fruitservo.perception.detect import Detector
 
 
 # the names of sim.scenarios.SIM_SCENARIOS, kept here so that the CLI starts without Pinocchio
@@ -65,7 +71,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0 if summary.success else 1
 
 
-def _print_summary(title: str, s: object) -> None:
+def _print_summary(title: str, s: TrialSummary) -> None:
     print(f"{title}: {s.status} ({s.detail})")
     print(f"motion time {s.motion_time_s:.2f} s = alignment {s.alignment_time_s:.2f} s + approach {s.approach_time_s:.2f} s")
     print(f"final fruit position in the camera frame ({s.final_x_mm:.2f}, {s.final_y_mm:.2f}, {s.final_z_mm:.2f}) mm, "
@@ -117,11 +123,15 @@ def cmd_faults(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/faults-{args.engine}-seed{args.seed}")
     write_table(rows, out)
     print(f"fault table, {args.engine} engine, {args.trials} seeded trials per fault (wide picks, fault mid-move):")
-    print(f"{'fault':34s} {'passed':>9s} {'at rest':>8s} {'reason':>7s} {'peak accel':>11s} {'crossings':>9s} {'outside box':>11s}")
+    print(f"{'fault':34s} {'passed':>9s} {'at rest':>8s} {'reason (servo)':>15s} {'peak accel':>13s} {'crossings':>9s} "
+          f"{'outside box':>11s} {'ended first':>11s}")
     for s in summarize_faults(rows):
-        print(f"{s['fault']:34s} {s['passed']:4d}/{s['trials']:<4d} {s['at_rest']:8d} {s['reason_given']:7d} "
-              f"{s['peak_accel_rad_s2']:7.3f} r/s2 {s['limit_crossings']:9d} {s['outside_box_mm']:8.2f} mm")
+        print(f"{s['fault']:34s} {s['passed']:4d}/{s['trials']:<4d} {s['at_rest']:8d} {s['reason_given']:9d} "
+              f"({s['reason_by_servo']:3d}) {s['peak_accel_rad_s2']:7.3f} r/s^2 {s['limit_crossings']:9d} "
+              f"{s['outside_box_mm']:8.2f} mm {s['ended_before_the_fault']:11d}")
     failed = [r for r in rows if not passed(r)]
+    print("reason (servo): trials whose stop was the servo's own (target lost, sensor fault, limit) before the safety "
+          "layer's; ended first: picks that had ended before the fault came (not counted, others drawn in their place)")
     print(f"rows and summary in {out}; {len(failed)} trials failed")
     return 0 if not failed else 1
 
@@ -211,7 +221,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
-def _eval_rendered(detector: object, as_json: bool) -> int:
+def _eval_rendered(detector: Detector, as_json: bool) -> int:
     """The fit on rendered views with known truth: unoccluded by depth, leaf-hidden, border-cut."""
     import dataclasses
 
@@ -272,42 +282,58 @@ def cmd_ros2(args: argparse.Namespace) -> int:
     return ros_main(["fruitservo", *args.ros_args])
 
 
-def _board(text: str) -> tuple[int, int]:
+def _board(args: argparse.Namespace) -> Board:
+    """The calibration target the options name: ``--charuco`` squares with ``--marker``, else ``--board``."""
+    from fruitservo.calibration import Board
+
+    key, text = ("--charuco", args.charuco) if args.charuco else ("--board", args.board)
     try:
         cols, rows = (int(x) for x in text.lower().split("x"))
     except ValueError as exc:
-        raise ConfigError("--board", text, "inner corners as COLSxROWS, e.g. 9x6") from exc
-    return cols, rows
+        raise ConfigError(key, text, "COLSxROWS, e.g. 9x6 (chessboard inner corners) or 7x5 (ChArUco squares)") from exc
+    try:
+        if args.charuco:
+            return Board("charuco", cols, rows, args.square, args.marker, args.dictionary)
+        return Board("chessboard", cols, rows, args.square)
+    except ValueError as exc:
+        raise ConfigError(key, text, str(exc)) from exc
 
 
-def _images(folder: str) -> tuple[list[Path], list]:
+def _images(folder: str) -> tuple[list[Path], list[np.ndarray]]:
+    """The folder's images (RGB); one that cannot be read is refused by name."""
     import cv2
 
     paths = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp"))
     if not paths:
         raise FileNotFoundError(f"no images in {folder}")
-    return paths, [cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB) for p in paths]
+    images = []
+    for path in paths:
+        bgr = cv2.imread(str(path))
+        if bgr is None:
+            raise ValueError(f"{path} is not an image OpenCV can read")
+        images.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    return paths, images
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    """Camera intrinsics or the hand-eye transform from chessboard images."""
+    """Camera intrinsics or the hand-eye transform from chessboard or ChArUco images."""
     from fruitservo.backends.camera import load_intrinsics, save_intrinsics
     from fruitservo.calibration import calibrate_camera, calibrate_hand_eye
     from fruitservo.geometry import matrix_to_rpy
 
-    cols, rows = _board(args.board)
+    board = _board(args)
     if args.what == "hand-eye" and not (args.intrinsics and args.poses):
         raise ConfigError("calibrate hand-eye", None, "--intrinsics FILE and --poses FILE.json")
     paths, images = _images(args.images)
     if args.what == "camera":
         args.out = args.out or "camera.yaml"
-        result = calibrate_camera(images, cols, rows, args.square)
-        K = result.intrinsics.K
-        save_intrinsics(args.out, result.intrinsics, result.rms_px)
-        print(f"{result.views} of {len(images)} views used ({result.rejected} rejected for a misdetected corner); "
-              f"RMS reprojection error {result.rms_px:.3f} px")
+        camera = calibrate_camera(images, board)
+        K = camera.intrinsics.K
+        save_intrinsics(args.out, camera.intrinsics, camera.rms_px)
+        print(f"{camera.views} of {len(images)} views used ({camera.rejected} rejected for a misdetected corner); "
+              f"RMS reprojection error {camera.rms_px:.3f} px")
         print(f"fx {K[0, 0]:.3f} px, fy {K[1, 1]:.3f} px, principal point ({K[0, 2]:.2f}, {K[1, 2]:.2f}) px; "
-              f"distortion {np.round(result.intrinsics.dist, 5).tolist()}")
+              f"distortion {np.round(camera.intrinsics.dist, 5).tolist()}")
         print(f"written to {args.out}")
         return 0
     from fruitservo.robot.arm import load_arm
@@ -323,7 +349,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         T = np.array(entry["T_base_ee"]) if "T_base_ee" in entry else arm.T_base_ee(np.array(entry["q_rad"]))
         T_base_ee.append(T)
         used.append(image)
-    result = calibrate_hand_eye(T_base_ee, used, load_intrinsics(args.intrinsics), cols, rows, args.square)
+    result = calibrate_hand_eye(T_base_ee, used, load_intrinsics(args.intrinsics), board)
     xyz, rpy = result.T_ee_cam[:3, 3], matrix_to_rpy(result.T_ee_cam[:3, :3])
     print(f"{result.views} views; board pose spread in the base frame: {result.translation_residual_mm:.2f} mm RMS, "
           f"{result.rotation_residual_deg:.3f} deg RMS")
@@ -466,10 +492,13 @@ def build_parser() -> argparse.ArgumentParser:
     ros2 = sub.add_parser("ros2", help="run the servo as a ROS 2 node (parameters via --ros-args -p NAME:=VALUE)")
     ros2.set_defaults(func=cmd_ros2)  # everything after "ros2" goes to rclpy
 
-    calib = sub.add_parser("calibrate", help="camera intrinsics or hand-eye transform from chessboard images")
+    calib = sub.add_parser("calibrate", help="camera intrinsics or hand-eye transform from chessboard or ChArUco images")
     calib.add_argument("what", choices=("camera", "hand-eye"))
-    calib.add_argument("images", help="folder of chessboard images")
-    calib.add_argument("--board", default="9x6", help="inner corners, COLSxROWS")
+    calib.add_argument("images", help="folder of board images")
+    calib.add_argument("--board", default="9x6", help="chessboard inner corners, COLSxROWS (seen whole in each view)")
+    calib.add_argument("--charuco", help="a ChArUco board instead: squares COLSxROWS (views may show part of it)")
+    calib.add_argument("--marker", type=float, default=0.0, help="ChArUco marker size, m")
+    calib.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco markers' OpenCV dictionary")
     calib.add_argument("--square", type=float, default=0.025, help="square size, m")
     calib.add_argument("--intrinsics", help="hand-eye: the camera's calibration file")
     calib.add_argument("--poses", help="hand-eye: JSON list of {image, q_rad | T_base_ee}")

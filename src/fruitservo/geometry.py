@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-Array = NDArray[np.float64]
+Array = NDArray[Any]  # a numpy array (float64 unless a name says otherwise: masks, images)
 
 
 def rot_x(angle_rad: float) -> Array:
@@ -28,7 +30,7 @@ def rot_z(angle_rad: float) -> Array:
 
 def rpy_to_matrix(rpy_rad: ArrayLike) -> Array:
     """URDF roll-pitch-yaw (fixed axes x, y, z) to a rotation matrix: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = (float(a) for a in rpy_rad)
+    r, p, y = (float(a) for a in np.asarray(rpy_rad, dtype=float))
     return rot_z(y) @ rot_y(p) @ rot_x(r)
 
 
@@ -66,7 +68,7 @@ def transform_point(T_a_b: Array, p_b: ArrayLike) -> Array:
 
 def skew(w: ArrayLike) -> Array:
     """Cross-product matrix: ``skew(w) @ x == cross(w, x)``."""
-    x, y, z = (float(a) for a in w)
+    x, y, z = (float(a) for a in np.asarray(w, dtype=float))
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 

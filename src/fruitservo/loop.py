@@ -19,7 +19,7 @@ import math
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -27,6 +27,9 @@ from fruitservo.backends.protocols import ArmInterface, Camera, CameraFrame, Clo
 from fruitservo.backends.safety import SafetyLayer, SafetyStatus
 from fruitservo.control.servo import FruitObservation, Servo, Status, Telemetry
 from fruitservo.geometry import Array
+
+if TYPE_CHECKING:
+    from fruitservo.sim.sensors import SensorFrame
 
 
 class Perception(Protocol):
@@ -102,7 +105,7 @@ class PickLoop:
     # --- the cycle ---------------------------------------------------------------------------------
     def cycle(self, inputs: Inputs) -> Cycle:
         """Readings in, the command out (see the module's docstring)."""
-        now, dropped = inputs.now_s, []
+        now, dropped = inputs.now_s, list[str]()
         if inputs.joints is not None and self._accept("joints", inputs.joints.stamp_s, now, dropped):
             self._q = np.asarray(inputs.joints.q_rad, dtype=float)
         observation = self._observe(inputs.camera, now, dropped)
@@ -189,7 +192,7 @@ class TrialRecord:
 
 def run_trial(
     engine: object, servo: Servo, perception: Perception | None = None, safety: SafetyLayer | None = None,
-    max_cycles: int = 2000, settle_cycles: int = 100, on_cycle: Callable[[object, Telemetry], None] | None = None,
+    max_cycles: int = 2000, settle_cycles: int = 100, on_cycle: Callable[[SensorFrame, Telemetry], None] | None = None,
     devices: object | None = None,
 ) -> TrialRecord:
     """A simulated pick through the pick loop (``run_devices`` on the engine's devices), ground truth at

@@ -69,6 +69,7 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     centre in the camera frame once the arm is at rest; the error is that minus (0, 0, z*).
     """
     tel = record.telemetry
+    assert record.final_fruit_cam_m is not None and record.final_T_world_cam is not None, "an unfinished trial"
     t0 = tel[0].t_s
     end = next((x for x in tel if x.status is not Status.RUNNING), tel[-1])
     approach = next((x for x in tel if x.stage is Stage.APPROACH), None)

@@ -71,7 +71,7 @@ class VideoWriter:
         import cv2
 
         self._cv2, self.perception = cv2, perception
-        self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (640, 480))
+        self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (640, 480))
 
     def __call__(self, frame: SensorFrame, telemetry: Telemetry) -> None:
         cv2 = self._cv2

@@ -29,7 +29,7 @@ def test_every_fault_ends_at_rest_inside_the_limits_with_its_reason(engine, tria
     rows = run_fault_table(engine, trials, workers=1)
     failed = [r for r in rows if not passed(r)]
     assert not failed, failed[:3]
-    assert len(rows) == trials * len(FAULTS)
+    assert sum(r["engaged"] for r in rows) == trials * len(FAULTS)
     for line in summarize_faults(rows):
         assert line["median_speed_at_onset_rad_s"] > 0.05 or line["fault"] == "workspace"  # the arm was moving
 

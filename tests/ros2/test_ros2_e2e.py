@@ -117,7 +117,9 @@ def test_the_ros2_node_drives_the_simulated_pick(ros_env, jaka):
             if ended and not np.any(command):
                 final = ended[-1]
                 break
-        assert final is not None and final["status"] == "reached", bench.statuses[-1]
+        assert final is not None and final["status"] == "reached", [
+            {k: s.get(k) for k in ("image_stamp_s", "latency_ms", "status", "detail", "stage", "e_px", "z_m", "dropped",
+                                   "safety")} for s in bench.statuses[-12:]]
         for _ in range(3):
             sim.apply(np.zeros(6))
         error_ros = np.linalg.norm(sim.sense().fruit_cam_m * 1000 - [0, 0, cfg.control.z_star_m * 1000])

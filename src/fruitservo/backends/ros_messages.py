@@ -42,10 +42,11 @@ def image_to_rgb(msg: object, camera: CameraParams) -> Array:
     """An uncompressed image (rgb8, bgr8, rgba8, bgra8, mono8) as H x W x 3 RGB uint8 of the camera's size."""
     import cv2
 
-    encoding, width, height, step = (getattr(msg, k, None) for k in ("encoding", "width", "height", "step"))
+    encoding = getattr(msg, "encoding", None)
     if encoding not in IMAGE_CHANNELS:
         raise MessageRefused(f"image encoding {encoding!r} is not supported: one of {', '.join(IMAGE_CHANNELS)}")
-    if not all(isinstance(x, int) for x in (width, height, step)):
+    width, height, step = (getattr(msg, k, None) for k in ("width", "height", "step"))
+    if not (isinstance(width, int) and isinstance(height, int) and isinstance(step, int)):
         raise MessageRefused("image width, height and step must be integers")
     _expect_size(width, height, camera)
     n = IMAGE_CHANNELS[encoding]
@@ -121,6 +122,8 @@ def camera_from_info(msg: object, camera: CameraParams) -> CameraParams:
     k, width, height = list(getattr(msg, "k", [])), getattr(msg, "width", None), getattr(msg, "height", None)
     if len(k) != 9:
         raise MessageRefused(f"camera matrix K has {len(k)} entries, not 9")
+    if not (isinstance(width, int) and isinstance(height, int)):
+        raise MessageRefused(f"camera info width {width!r} and height {height!r} must be integers")
     try:
         new = dataclasses.replace(camera, f_px=float(k[0]), u0_px=float(k[2]), v0_px=float(k[5]),
                                   width_px=width, height_px=height)

@@ -161,17 +161,22 @@ class SafetyLayer:
         """An input arrived: True when its stamp is new and believable (the loop may use it)."""
         return self.streams[stream].receive(stamp_s, now_s)
 
-    def see_image(self, digest: int, now_s: float) -> None:
-        """The content digest of the image just accepted (a frozen camera repeats it)."""
-        if digest != self._content.digest:
+    def see_image(self, digest: int | None, now_s: float) -> None:
+        """The content digest of an image just accepted (None: no content to compare, such as a simulator's
+        empty observation). The same content again for ``max_input_age_s`` while the arm moves is a frozen
+        camera (latched); at rest an unchanged picture is what a still camera sees."""
+        content, p = self._content, self.params
+        moving = bool(np.any(np.abs(self._qd) > p.moving_rad_s))
+        if digest is None or digest != content.digest or not moving:
             self._content = _Content(digest, now_s)
+        elif now_s - content.since_s > p.max_input_age_s:
+            self._trip(Stop.FROZEN_CAMERA, f"the same image for {now_s - content.since_s:.3f} s while the arm moves")
 
     def filter(self, qd_wanted: object, q_rad: object, now_s: float) -> tuple[Array, SafetyStatus]:
         """The command the arm may execute now, and why it differs from the servo's if it does."""
         dt = self._interval(now_s)
         q = self._joint_state(q_rad)
         wanted = self._command(qd_wanted)
-        self._check_frozen(now_s)
         stale = self._stale(now_s)
         if wanted is not None and q is not None and not self._latch.reasons and not stale:
             candidate = self._limited(wanted, dt)
@@ -214,16 +219,6 @@ class SafetyLayer:
             self._trip(Stop.NON_FINITE, f"non-finite command {np.round(qd, 4).tolist()}")
             return None
         return qd
-
-    def _check_frozen(self, now_s: float) -> None:
-        p, content = self.params, self._content
-        moving = bool(np.any(np.abs(self._qd) > p.moving_rad_s))
-        if content.digest is None:
-            return
-        if not moving:
-            content.since_s = now_s  # at rest an unchanged picture is what a still camera sees
-        elif now_s - content.since_s > p.max_input_age_s:
-            self._trip(Stop.FROZEN_CAMERA, f"the same image for {now_s - content.since_s:.3f} s while the arm moves")
 
     def _stale(self, now_s: float) -> list[tuple[Stop, str]]:
         p, out = self.params, []

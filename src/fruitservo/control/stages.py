@@ -62,12 +62,12 @@ def plan_depth_and_speed(
     method: Method, e_px: float, z_radius_m: float, z_laser_m: float | None,
     delta_m_px: float, delta_n_px: float, z_star_m: float, gain_mm_s: float,
 ) -> DepthPlan:
-    """Depth and v_z of one cycle for the chosen variant (paper eq. 7, 8, 12).
+    """Depth and v_z of one cycle for the chosen variant (paper eq. 7, 8, 9-12).
 
     - traditional: aligning uses the radius depth with v_z = 0; approaching uses the laser.
     - discontinuous: aligning moves in z on the radius depth; a hard switch to the laser at delta_m.
-    - continuous: as discontinuous, plus the transition zone where v_z = w v_z1 + (1 - w) v_z2 and
-      the depth is blended with the same weight.
+    - continuous: as discontinuous, plus the transition zone (eq. 10) where v_z = w v_z1 + (1 - w) v_z2
+      (eq. 11, w from eq. 12) and the depth is blended with the same weight.
     - fast: the continuous plan; the servo replaces its v_z with the time-optimal profile's on the
       plan's depth (``control.approach``).
 

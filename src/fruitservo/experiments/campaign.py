@@ -29,6 +29,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -151,7 +152,7 @@ class _TableWriter:
         self.header: list[str] | None = list(existing[0]) if existing else None
         if existing:
             self._rewrite(existing)  # drops the lines that could not be trusted
-        self._fh = None
+        self._fh: TextIO | None = None
 
     def _rewrite(self, rows: list[dict]) -> None:
         tmp = self.path.with_suffix(".tmp")

@@ -28,6 +28,7 @@ from fruitservo.robot import DEFAULT_ARM
 from fruitservo.sim.devices import EngineDevices
 
 ENGINES = ("point", "mujoco", "ros2")
+SERVO_FAULT_STOPS = ("target lost", "sensor fault", "limit")
 ONSET_S = (0.4, 1.4)      # the fault starts at a time drawn in this range, s (the arm is moving then)
 AFTER_S = 3.0             # and the trial runs at most this long after it, s (a hostile joint reaches its limit)
 FUTURE_S = 1.0            # future-dated stamps run this far ahead, s
@@ -155,14 +156,17 @@ def run_fault_trial(engine: str, fault: str, seed: int, arm_name: str = DEFAULT_
     arm, base = _arm(arm_name), FruitservoConfig()
     rng = np.random.default_rng([seed, 7])
     onset = float(rng.uniform(*ONSET_S))
-    scenario = (point_scenario if engine == "point" else sim_scenario)("wide", arm, base, seed, randomize=True)
-    cfg = trial_config(base, arm, scenario.q0_rad, fault)
-    servo, safety = FaultyServo(arm, cfg, fault, onset, rng), SafetyLayer(arm, cfg)
     if engine == "point":
-        trace = _drive(scenario.point_sim(arm, cfg), servo, safety, None, fault, onset)
+        point = point_scenario("wide", arm, base, seed, randomize=True)
+        cfg = trial_config(base, arm, point.q0_rad, fault)
+        servo, safety = FaultyServo(arm, cfg, fault, onset, rng), SafetyLayer(arm, cfg)
+        trace = _drive(point.point_sim(arm, cfg), servo, safety, None, fault, onset)
     else:
         from fruitservo.perception.factory import make_perception
 
+        scenario = sim_scenario("wide", arm, base, seed, randomize=True)
+        cfg = trial_config(base, arm, scenario.q0_rad, fault)
+        servo, safety = FaultyServo(arm, cfg, fault, onset, rng), SafetyLayer(arm, cfg)
         with scenario.make_sim(arm, cfg) as sim:
             if engine == "mujoco":
                 trace = _drive(sim, servo, safety, make_perception(cfg), fault, onset)
@@ -184,6 +188,8 @@ class Trace:
     camera_m: list[Array] = dataclasses.field(default_factory=list)
     reasons: list[tuple[str, ...]] = dataclasses.field(default_factory=list)
     at_rest: bool = False
+    servo_status: str = ""  # how the servo itself ended, with its detail
+    servo_detail: str = ""
 
 
 def _drive(engine, servo: Servo, safety: SafetyLayer, perception, fault: str, onset: float) -> Trace:  # type: ignore[no-untyped-def]
@@ -208,6 +214,7 @@ def _drive(engine, servo: Servo, safety: SafetyLayer, perception, fault: str, on
     trace.q_rad.append(final.q_rad)
     trace.camera_m.append(engine.T_world_cam()[:3, 3].copy())
     trace.at_rest = bool(engine.at_rest and trace.commands and not np.any(trace.commands[-1]))
+    trace.servo_status, trace.servo_detail = str(servo.status), servo._sup.detail
     return trace
 
 
@@ -230,39 +237,55 @@ def _score(trace: Trace, arm, cfg: FruitservoConfig, fault: str, onset: float) -
     before = sorted({x for time_s, r in zip(trace.t_s, trace.reasons) if time_s < start for x in r})
     expected = FAULTS[fault]
     moving = [float(np.max(np.abs(cmd))) for time_s, cmd in zip(trace.t_s, trace.commands) if time_s < onset]
+    by_safety = any(str(e) in given for e in expected)
+    # The servo may stop the arm on its own first (a frozen camera that shows no fruit is "target lost"):
+    # a stop with a fault's name counts as the reason, "reached" under a fault does not.
+    by_servo = not by_safety and trace.servo_status in SERVO_FAULT_STOPS
     return {"onset_s": onset, "speed_at_onset_rad_s": moving[-1] if moving else 0.0,
+            "engaged": start == 0.0 or (bool(trace.t_s) and trace.t_s[-1] >= onset),
             "at_rest": trace.at_rest, "peak_accel_rad_s2": accel,
             "accel_ok": accel <= cfg.limits.joint_accel_rad_s2 * (1.0 + 1e-6), "limit_crossings": crossings,
             "outside_box_mm": outside_mm, "reasons": "; ".join(given),
-            "reason_ok": any(str(e) in given for e in expected), "stops_before_fault": "; ".join(before),
-            "cycles": len(trace.t_s)}
+            "servo": f"{trace.servo_status}: {trace.servo_detail}", "reason_ok": by_safety or by_servo,
+            "reason_by": "safety layer" if by_safety else "servo" if by_servo else "",
+            "stops_before_fault": "; ".join(before), "cycles": len(trace.t_s)}
 
 
 def passed(row: dict) -> bool:
-    """A trial that ended as the table requires."""
-    return bool(row["at_rest"] and row["accel_ok"] and row["reason_ok"] and row["limit_crossings"] == 0
-                and row["outside_box_mm"] <= 0.0)
+    """A trial that ended as the table requires (the reason only where the fault met a pick under way)."""
+    return bool(row["at_rest"] and row["accel_ok"] and (row["reason_ok"] or not row["engaged"])
+                and row["limit_crossings"] == 0 and row["outside_box_mm"] <= 0.0)
 
 
 def run_fault_table(engine: str, trials: int, workers: int = 1, faults: tuple[str, ...] | None = None,
                     seed: int = 0, progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """``trials`` seeded trials of each fault on ``engine``; the rows, in order."""
+    """``trials`` seeded trials of each fault on ``engine`` in which the fault met a pick under way; the
+    rows, those of picks that had ended before the fault came (declared unreachable, say) included.
+    Seeds are drawn in order until each fault has its trials (at most three times as many)."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}: one of {', '.join(ENGINES)}")
-    jobs = [(engine, fault, seed * 1_000_003 + k) for fault in (faults or tuple(FAULTS)) for k in range(trials)]
+    chosen = faults or tuple(FAULTS)
     rows: list[dict] = []
-    if workers <= 1:
-        for job in jobs:
-            rows.append(run_fault_trial(*job))
-            if progress:
-                progress(len(rows), len(jobs))
-        return rows
-    with ProcessPoolExecutor(workers) as pool:
-        for row in pool.map(_run_job, jobs, chunksize=4):
-            rows.append(row)
-            if progress:
-                progress(len(rows), len(jobs))
-    return rows
+    drawn = dict.fromkeys(chosen, 0)
+    pool = ProcessPoolExecutor(workers) if workers > 1 else None
+    try:
+        while True:
+            jobs = []
+            for fault in chosen:
+                missing = trials - sum(r["engaged"] for r in rows if r["fault"] == fault)
+                missing = min(missing, 3 * trials - drawn[fault])
+                jobs += [(engine, fault, seed * 1_000_003 + drawn[fault] + k) for k in range(max(missing, 0))]
+                drawn[fault] += max(missing, 0)
+            if not jobs:
+                return rows
+            results = pool.map(_run_job, jobs, chunksize=4) if pool is not None else map(_run_job, jobs)
+            for row in results:
+                rows.append(row)
+                if progress:
+                    progress(len(rows), len(rows) + len(jobs))
+    finally:
+        if pool is not None:
+            pool.shutdown()
 
 
 def _run_job(job: tuple[str, str, int]) -> dict:
@@ -273,10 +296,12 @@ def summarize_faults(rows: list[dict]) -> list[dict]:
     """One line per fault: trials, share passed, and the worst of each measure."""
     out = []
     for fault in dict.fromkeys(r["fault"] for r in rows):
-        mine = [r for r in rows if r["fault"] == fault]
+        mine = [r for r in rows if r["fault"] == fault and r["engaged"]]
         out.append({
             "fault": fault, "trials": len(mine), "passed": sum(passed(r) for r in mine),
+            "ended_before_the_fault": sum(not r["engaged"] for r in rows if r["fault"] == fault),
             "at_rest": sum(r["at_rest"] for r in mine), "reason_given": sum(r["reason_ok"] for r in mine),
+            "reason_by_servo": sum(r["reason_by"] == "servo" for r in mine),
             "peak_accel_rad_s2": max(r["peak_accel_rad_s2"] for r in mine),
             "limit_crossings": sum(r["limit_crossings"] for r in mine),
             "outside_box_mm": max(r["outside_box_mm"] for r in mine),

@@ -56,6 +56,7 @@ def drive_node(sim, arm, cfg: FruitservoConfig, servo: Servo, safety: SafetyLaye
                 value = math.inf if reading.range_m is None else reading.range_m
                 node._on_range(_stamp(Range(min_range=0.005, max_range=1.0, range=value), reading.stamp_s))
             rgb = frame.rgb
+            assert rgb is not None  # MuJoCo renders every frame
             n_before = len(commands)
             node._on_image(_stamp(Image(height=rgb.shape[0], width=rgb.shape[1], encoding="rgb8", step=rgb.shape[1] * 3,
                                         data=rgb.tobytes()), frame.stamp_s))
@@ -73,6 +74,7 @@ def drive_node(sim, arm, cfg: FruitservoConfig, servo: Servo, safety: SafetyLaye
         trace.q_rad.append(final.q_rad)
         trace.camera_m.append(sim.T_world_cam()[:3, 3].copy())
         trace.at_rest = bool(sim.at_rest and trace.commands and not np.any(trace.commands[-1]))
+        trace.servo_status, trace.servo_detail = str(servo.status), servo._sup.detail
         return trace
     finally:
         node.destroy_node()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -55,11 +56,11 @@ def _variants_figure(runs: dict[str, SimRun], path: Path) -> Path:
     return save_figure(fig, path, dpi=80)
 
 
-def _stats(rows: list[dict]) -> dict:
+def _stats(rows: list[dict]) -> dict[str, Any]:
     def col(key: str) -> np.ndarray:
         return np.array([float(r[key]) for r in rows])
 
-    out = {axis: (float(col(f"error_{axis}_mm").mean()), float(np.abs(col(f"error_{axis}_mm")).max()),
+    out: dict[str, Any] = {axis: (float(col(f"error_{axis}_mm").mean()), float(np.abs(col(f"error_{axis}_mm")).max()),
                   float(col(f"error_{axis}_mm").var())) for axis in ("x", "y", "z")}
     e = col("error_mm")
     out["combined"] = (float(e.mean()), float(e.max()), float(e.var()))
@@ -69,7 +70,7 @@ def _stats(rows: list[dict]) -> dict:
     return out
 
 
-def _fmt(triple: tuple[float, float, float]) -> str:
+def _fmt(triple: Any) -> str:
     return " / ".join(f"{v:.2f}" for v in triple)
 
 

@@ -80,12 +80,14 @@ def _rays(points: Array, cam: PinholeIntrinsics) -> Array:
 
 def _cone_design(points: Array, cam: PinholeIntrinsics | None) -> tuple[Array, Array]:
     """Rays tangent to a sphere make one angle alpha with its centre direction c: ray . (c / cos alpha) = 1."""
+    assert cam is not None  # the cone model is chosen only with the camera's intrinsics
     return _rays(points, cam), np.ones(len(points))
 
 
 def _cone_residuals(theta: Array, points: Array, cam: PinholeIntrinsics | None) -> tuple[Array, Array]:
     """Angular distances (K x N, in px at the focal length) of the edge rays from each of K cones, and
     each cone's fruit centre (u, v) and the radius r that makes eq. 7 exact for it (r = f sin(alpha) / c_z)."""
+    assert cam is not None  # the cone model is chosen only with the camera's intrinsics
     norm = np.linalg.norm(theta, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         c = theta / norm[:, None]

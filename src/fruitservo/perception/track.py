@@ -79,11 +79,13 @@ class FruitLock:
         return min(candidates, key=lambda c: math.hypot(c.u_px - u0, c.v_px - v0))
 
     def _predicted(self, t_s: float) -> tuple[float, float]:
+        assert self.target is not None  # only asked for while a fruit is locked
         dt = t_s - self._t_seen_s
         return self.target.u_px + self._velocity_px_s[0] * dt, self.target.v_px + self._velocity_px_s[1] * dt
 
     def _match(self, candidates: list[CircleFit], t_s: float) -> CircleFit | None:
         p, last = self.params, self.target
+        assert last is not None  # only matched while a fruit is locked
         u, v = self._predicted(t_s)
         gate = max(p.gate_min_px, p.gate_radius_share * last.r_px)
         inside = [

@@ -179,10 +179,10 @@ class YoloOnnxDetector:
             offset = classes[:, None] * 4096.0  # class-aware NMS: boxes of different classes never overlap
             shifted = boxes + offset
             xywh = np.column_stack([shifted[:, :2], shifted[:, 2:] - shifted[:, :2]])
-            idx = cv2.dnn.NMSBoxes(xywh.tolist(), scores.tolist(), self.score_threshold, self.iou_threshold)
-            idx = np.array(idx, dtype=int).reshape(-1)
+            kept = cv2.dnn.NMSBoxes(xywh.tolist(), scores.tolist(), self.score_threshold, self.iou_threshold)
+            idx = np.array(kept, dtype=int).reshape(-1)
             boxes, scores, classes = boxes[idx], scores[idx], classes[idx]
         order = np.argsort(-scores)[: self.max_detections]
         image_boxes = unletterbox(boxes[order], r, (left, top), rgb.shape[:2])
-        return [Box(*(float(c) for c in b), float(scores[i]), int(classes[i]))
+        return [Box(float(b[0]), float(b[1]), float(b[2]), float(b[3]), float(scores[i]), int(classes[i]))
                 for b, i in zip(image_boxes, order) if b[2] - b[0] >= 1 and b[3] - b[1] >= 1]

@@ -9,11 +9,14 @@ engine by one control period.
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from collections.abc import Callable
+from typing import Generic, Protocol, TypeVar
 
 from fruitservo.backends.protocols import CameraFrame, JointReading, RangeReading
 from fruitservo.geometry import Array
 from fruitservo.sim.sensors import SensorFrame
+
+Reading = TypeVar("Reading")
 
 
 class Engine(Protocol):
@@ -31,7 +34,8 @@ class EngineDevices:
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
-        self.camera, self.laser, self.arm, self.clock = _Camera(self), _Laser(self), _Arm(self), _Clock(self)
+        self.camera, self.laser = _Reader(self.camera_frame), _Reader(self.range_reading)
+        self.arm, self.clock = _Arm(self), _Clock(self)
         self.frame: SensorFrame = engine.sense()
         self.T_world_cam: Array = engine.T_world_cam()
 
@@ -53,23 +57,14 @@ class EngineDevices:
         return JointReading(self.frame.q_rad, self.frame.t_s)
 
 
-class _Camera:
-    def __init__(self, devices: EngineDevices) -> None:
-        self._d = devices
+class _Reader(Generic[Reading]):
+    """A sensor (``Camera`` or ``RangeSensor``) whose ``read`` is one of the devices' readings."""
 
-    def read(self) -> CameraFrame | None:
-        return self._d.camera_frame()
+    def __init__(self, read: Callable[[], Reading]) -> None:
+        self._read = read
 
-    def close(self) -> None:
-        pass
-
-
-class _Laser:
-    def __init__(self, devices: EngineDevices) -> None:
-        self._d = devices
-
-    def read(self) -> RangeReading:
-        return self._d.range_reading()
+    def read(self) -> Reading:
+        return self._read()
 
     def close(self) -> None:
         pass

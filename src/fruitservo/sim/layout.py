@@ -50,6 +50,12 @@ class SceneLayout:
     stem_damping: float = 0.02      # N m s / rad: a swing dies out in about a second
 
 
+def _xyz(v: object) -> tuple[float, float, float]:
+    """Three numbers as a tuple of floats (a place, a size, angles)."""
+    x, y, z = (float(a) for a in np.asarray(v, dtype=float))
+    return x, y, z
+
+
 def apple_colour(rng: np.random.Generator) -> tuple[float, float, float, float]:
     """A ripe red with some variation."""
     return (float(rng.uniform(0.62, 0.85)), float(rng.uniform(0.04, 0.14)), float(rng.uniform(0.04, 0.12)), 1.0)
@@ -81,7 +87,7 @@ def tree_layout(
     view = R[:, 2]
     behind = target_m + 0.35 * view
     trunk_xy = (float(behind[0] + rng.uniform(-0.08, 0.08)), float(behind[1] + rng.uniform(-0.08, 0.08)))
-    target = AppleSpec(tuple(float(x) for x in target_m), target_radius_m, apple_colour(rng), float(rng.uniform(0.02, 0.04)))
+    target = AppleSpec(_xyz(target_m), target_radius_m, apple_colour(rng), float(rng.uniform(0.02, 0.04)))
     target_cam = transform_point(np.linalg.inv(T_world_cam_start), target_m)
     target_offset = np.hypot(*target_cam[:2]) / target_cam[2]
     apples = [target]
@@ -95,9 +101,9 @@ def tree_layout(
             continue  # keep them in view, where they can confuse a careless lock
         c = transform_point(T_world_cam_start, c_cam)
         if all(np.linalg.norm(c - a.centre_m) > 0.13 for a in apples) and c[2] > 0.1:
-            apples.append(AppleSpec(tuple(float(x) for x in c), float(rng.normal(0.047, 0.002)), apple_colour(rng),
+            apples.append(AppleSpec(_xyz(c), float(rng.normal(0.047, 0.002)), apple_colour(rng),
                                     float(rng.uniform(0.02, 0.04))))
-    leaves = []
+    leaves: list[LeafSpec] = []
     for _ in range(20 * n_leaves):
         if len(leaves) >= n_leaves:
             break
@@ -106,7 +112,7 @@ def tree_layout(
         half = (float(rng.uniform(0.03, 0.045)), float(rng.uniform(0.015, 0.022)), 0.0015)
         clear = _distance_to_segment(pos, cam_pos, target_m) > target_radius_m + half[0] + 0.04
         if clear and all(np.linalg.norm(pos - a.centre_m) > a.radius_m + half[0] for a in apples):
-            leaves.append(LeafSpec(tuple(float(x) for x in pos), half, tuple(float(a) for a in rng.uniform(-1.5, 1.5, 3)),
+            leaves.append(LeafSpec(_xyz(pos), half, _xyz(rng.uniform(-1.5, 1.5, 3)),
                                    leaf_colour(rng)))
     if occlude:
         for apple in apples:
@@ -114,11 +120,11 @@ def tree_layout(
             side /= np.linalg.norm(side)
             share = 0.55 if apple is target else 0.35  # leaf centre this many radii off the apple's centre
             pos = np.array(apple.centre_m) - view * (apple.radius_m + 0.004) + side * apple.radius_m * (1.0 + share)
-            leaves.append(LeafSpec(tuple(float(x) for x in pos), (0.045, 0.03, 0.0015), (0.0, 0.0, float(rng.uniform(0, 3))),
+            leaves.append(LeafSpec(_xyz(pos), (0.045, 0.03, 0.0015), (0.0, 0.0, float(rng.uniform(0, 3))),
                                    leaf_colour(rng)))
     light = rng.normal([-0.3, 0.2, -1.0], [0.3, 0.3, 0.1])
     return SceneLayout(
         apples=tuple(apples), leaves=tuple(leaves), trunk_xy_m=trunk_xy,
-        light_dir=tuple(float(x) for x in light), light_diffuse=float(rng.uniform(0.5, 0.85)),
+        light_dir=_xyz(light), light_diffuse=float(rng.uniform(0.5, 0.85)),
         ambient=float(rng.uniform(0.25, 0.45)),
     )

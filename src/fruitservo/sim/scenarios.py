@@ -77,7 +77,7 @@ def _wide_start(arm: Arm, cfg: FruitservoConfig, rng: np.random.Generator) -> Ar
         T = T_world_cam_at(arm, cfg, q)
         if abs(np.degrees(np.arcsin(T[2, 2]))) > WIDE_ELEVATION_DEG or T[2, 3] < WIDE_MIN_HEIGHT_M:
             continue
-        if camera_sigma_min(arm, cfg.hand_eye.xyz_m, q, cfg.singularity.length_scale) >= WIDE_MIN_SIGMA:
+        if camera_sigma_min(arm, np.asarray(cfg.hand_eye.xyz_m), q, cfg.singularity.length_scale) >= WIDE_MIN_SIGMA:
             return q
     raise RuntimeError("no wide start pose found in 10,000 draws: is the arm's model a usual 6-DOF arm?")
 

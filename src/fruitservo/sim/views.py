@@ -17,6 +17,7 @@ import numpy as np
 
 from fruitservo.config import CameraParams
 from fruitservo.geometry import Array
+from fruitservo.perception.detect import Detector
 from fruitservo.sim.layout import apple_colour, leaf_colour
 from fruitservo.sim.scene import vertical_fov_deg
 
@@ -80,7 +81,7 @@ class ViewError:
     radius_rel: float
 
 
-def fit_error(c_cam_m: Array, radius_m: float, cam: CameraParams, detector: object, rng: np.random.Generator,
+def fit_error(c_cam_m: Array, radius_m: float, cam: CameraParams, detector: Detector, rng: np.random.Generator,
               case: str = "unoccluded") -> ViewError | None:
     """Render a view of ``case`` (unoccluded or leaf), run detector, segmentation and sphere fit,
     and compare the fit nearest the truth with it; ``None`` when nothing was fitted."""
@@ -105,7 +106,7 @@ def border_place(z_m: float, radius_m: float, cam: CameraParams, edge: str) -> A
     return np.array([(u - cam.u0_px) * z_m / cam.f_px, (v - cam.v0_px) * z_m / cam.f_px, z_m])
 
 
-def rendered_evaluation(cam: CameraParams, detector: object, seed: int = 0, per_depth: int = 3) -> list[ViewError | None]:
+def rendered_evaluation(cam: CameraParams, detector: Detector, seed: int = 0, per_depth: int = 3) -> list[ViewError | None]:
     """Unoccluded fruit from 90 to 600 mm at random places inside the image, a third hidden by a
     leaf, and a third cut by each border."""
     rng = np.random.default_rng(seed)

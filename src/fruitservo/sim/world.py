@@ -67,6 +67,8 @@ class MujocoSim:
 
     def render(self) -> Array:
         """The camera's RGB image now, H x W x 3 uint8."""
+        if self._renderer is None:
+            raise RuntimeError("this simulator was built without rendering (render=False)")
         self._renderer.update_scene(self.data, camera=self.handles.camera, scene_option=self._vis)
         flags = self._renderer.scene.flags
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
@@ -85,7 +87,7 @@ class MujocoSim:
     def sense(self) -> SensorFrame:
         """Joint angles and laser now; the camera frame rendered one period ago (its latency)."""
         image, image_t = None, float("nan")
-        if self._renderer is not None:
+        if self._renderer is not None and self._frame is not None:
             image_t, image = self._frame
             self._frame = (self.t_s, self.render())
         q = self.data.qpos[self._qadr].copy()
