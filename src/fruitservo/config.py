@@ -352,8 +352,31 @@ class PerceptionParams(_Validated):
     v_min: int = _p(50, Range(0, 255), "value floor")
     erode_px: int = _p(3, Range(1, 31), "erosion kernel, px")
     dilate_px: int = _p(3, Range(1, 31), "dilation kernel, px")
+    fit_box_margin: float = _p(0.15, Range(0.0, 1.0), "each detection box grows by this share of its size before "
+                               "segmenting")
+    fit_border_px: float = _p(2.0, NON_NEGATIVE, "contour points this close to the image edge are not fruit edge, px")
+    fit_hull_tolerance_px: float = _p(1.5, NON_NEGATIVE, "contour points farther inside the convex hull are in a "
+                                      "concavity (a leaf biting in), px")
+    fit_inlier_px: float = _p(1.5, POSITIVE, "RANSAC inlier band: this plus 1 % of the radius, px")
+    fit_ransac_iterations: int = _p(64, Range(1, 100000), "RANSAC draws of the fit")
+    fit_min_points: int = _p(12, Range(3, 100000), "fewer edge points (or inliers) give no fit")
+    fit_max_points: int = _p(400, Range(3, 1000000), "longer contours are thinned evenly before the fit")
+    fit_min_inlier_share: float = _p(0.5, FRACTION, "a fit needs at least this share of the edge points as inliers")
+    fit_min_arc_rad: float = _p(2.0, Range(0.0, 2.0 * math.pi), "the inliers must cover at least this much of the "
+                                "outline, rad")
+    lock_choose: str = _p("nearest", None, "first target: nearest (to the principal point) or largest")
+    lock_gate_radius_share: float = _p(0.5, POSITIVE, "the lock accepts a fruit within this share of its radius of "
+                                       "the predicted centre ...")
+    lock_gate_min_px: float = _p(12.0, POSITIVE, "... but never less than this, px")
+    lock_max_radius_ratio: float = _p(1.35, Range(1.0, lo_open=True), "the radius may change by at most this factor "
+                                      "between sightings")
 
     def _check_relations(self) -> None:
+        if self.lock_choose not in ("nearest", "largest"):
+            raise ConfigError("perception.lock_choose", self.lock_choose, "nearest or largest")
+        if self.fit_max_points < self.fit_min_points:
+            raise ConfigError("perception.fit_max_points", self.fit_max_points,
+                              f"at least fit_min_points = {self.fit_min_points}")
         if self.detector not in ("color", "yolo"):
             raise ConfigError("perception.detector", self.detector, "color or yolo")
         if self.device not in ("cpu", "cuda"):
@@ -411,6 +434,11 @@ class FruitservoConfig:
                            ("safety.max_input_age_s", self.safety.max_input_age_s)):
             if value < ctl.period_s:
                 raise ConfigError(key, value, f"at least one control period, control.period_s = {ctl.period_s:g} s")
+
+
+def perception_default(name: str) -> Any:
+    """The default of ``[perception]``'s ``name``: the perception modules' own parameter classes take theirs here."""
+    return next(f.default for f in dataclasses.fields(PerceptionParams) if f.name == name)
 
 
 # The paper's method exactly: eq. 7 and the laser conversion with the fixed mean radius r_a, eq. 4's

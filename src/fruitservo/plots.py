@@ -5,29 +5,27 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-import matplotlib
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure  # figures drawn off screen, without pyplot: no GUI backend is chosen
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from fruitservo.loop import TrialRecord
 
-from fruitservo.loop import TrialRecord  # noqa: E402
-
-Panel = Callable[[plt.Axes, TrialRecord, np.ndarray], None]
+Panel = Callable[[Axes, TrialRecord, np.ndarray], None]
 
 
 def _times(record: TrialRecord) -> np.ndarray:
     return np.array([x.t_s for x in record.telemetry]) - record.telemetry[0].t_s
 
 
-def image_error_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
+def image_error_panel(ax: Axes, record: TrialRecord, t: np.ndarray) -> None:
     """du and dv against time (paper Fig. 8)."""
     ax.plot(t, [x.du_px for x in record.telemetry], label="du")
     ax.plot(t, [x.dv_px for x in record.telemetry], label="dv")
     ax.set_ylabel("image error (px)")
 
 
-def depth_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
+def depth_panel(ax: Axes, record: TrialRecord, t: np.ndarray) -> None:
     """Radius depth, filtered laser depth and the truth (paper Fig. 9)."""
     tel = record.telemetry
     ax.plot(t, np.array([x.z_radius_m for x in tel]) * 1e3, label="radius depth (eq. 7)")
@@ -36,7 +34,7 @@ def depth_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
     ax.set_ylabel("depth z_c (mm)")
 
 
-def vz_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
+def vz_panel(ax: Axes, record: TrialRecord, t: np.ndarray) -> None:
     """Commanded approach speed with its two sources (paper Fig. 10)."""
     tel = record.telemetry
     ax.plot(t, np.array([x.v_cam_cmd_m_s[2] for x in tel]) * 1e3, label="commanded")
@@ -45,7 +43,7 @@ def vz_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
     ax.set_ylabel("v_z (mm/s)")
 
 
-def joint_speed_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
+def joint_speed_panel(ax: Axes, record: TrialRecord, t: np.ndarray) -> None:
     """Joint velocity commands (paper Fig. 12)."""
     qd = np.array([x.qd_rad_s for x in record.telemetry])
     for j in range(qd.shape[1]):
@@ -53,7 +51,7 @@ def joint_speed_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
     ax.set_ylabel("joint speed (rad/s)")
 
 
-def singularity_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
+def singularity_panel(ax: Axes, record: TrialRecord, t: np.ndarray) -> None:
     """Smallest singular value and the damping it calls for (paper Figs. 11, 13)."""
     tel = record.telemetry
     ax.plot(t, [x.sigma_min for x in tel], label="smallest singular value")
@@ -63,7 +61,8 @@ def singularity_panel(ax: plt.Axes, record: TrialRecord, t: np.ndarray) -> None:
 
 def _figure(record: TrialRecord, panels: list[Panel], path: str | Path, title: str, height: float) -> Path:
     t = _times(record)
-    fig, axes = plt.subplots(len(panels), 1, figsize=(8, height), sharex=True, squeeze=False)
+    fig = Figure(figsize=(8, height))
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)
     for ax, panel in zip(axes[:, 0], panels):
         panel(ax, record, t)
         ax.grid(alpha=0.3)
@@ -74,11 +73,10 @@ def _figure(record: TrialRecord, panels: list[Panel], path: str | Path, title: s
     return save_figure(fig, path)
 
 
-def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 90) -> Path:
-    """Lay out, write and close a figure."""
+def save_figure(fig: Figure, path: str | Path, dpi: int = 90) -> Path:
+    """Lay out and write a figure."""
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
-    plt.close(fig)
     return Path(path)
 
 
@@ -90,7 +88,7 @@ def plot_trial(record: TrialRecord, path: str | Path, title: str = "") -> Path:
 def plot_path(record: TrialRecord, path: str | Path, title: str = "") -> Path:
     """The camera's path in the base frame, from start to rest (paper Fig. 7)."""
     p = np.array([T[:3, 3] for T in record.T_world_cam]) * 1e3
-    fig = plt.figure(figsize=(6, 5))
+    fig = Figure(figsize=(6, 5))
     ax = fig.add_subplot(projection="3d")
     ax.plot(p[:, 0], p[:, 1], p[:, 2], label="camera")
     ax.scatter(*p[0], color="g", label="start")

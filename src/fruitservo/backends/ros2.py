@@ -41,7 +41,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState, Range
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -106,7 +106,7 @@ class FruitservoNode(Node):
             "config_file": "", "arm": DEFAULT_ARM, "image_topic": "/camera/image_raw", "compressed": False,
             "camera_info_topic": "/camera/camera_info", "range_topic": "/laser/range",
             "joint_state_topic": "/joint_states", "command_topic": "/velocity_controller/commands",
-            "joint_names": [""], "autostart": False,
+            "joint_names": [""], "autostart": False, "image_reliable": False,
         }
         for name, default in p.items():
             self.declare_parameter(name, default)
@@ -129,7 +129,11 @@ class FruitservoNode(Node):
 
         image_type = CompressedImage if get("compressed") else Image
         topic = get("image_topic") + ("/compressed" if get("compressed") and not get("image_topic").endswith("compressed") else "")
-        self.create_subscription(image_type, topic, self._on_image, qos_profile_sensor_data)
+        # Sensor-data QoS (best effort) matches any camera driver; a reliable one loses no frame of a driver
+        # that publishes reliably (image_transport's default), at the price of retransmission delays.
+        image_qos = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE) if get("image_reliable") \
+            else qos_profile_sensor_data
+        self.create_subscription(image_type, topic, self._on_image, image_qos)
         self.create_subscription(CameraInfo, get("camera_info_topic"), self._on_camera_info, qos_profile_sensor_data)
         self.create_subscription(Range, get("range_topic"), self._on_range, qos_profile_sensor_data)
         self.create_subscription(JointState, get("joint_state_topic"), self._on_joints, qos_profile_sensor_data)
@@ -150,7 +154,7 @@ class FruitservoNode(Node):
         return self.loop.safety
 
     def now_s(self) -> float:
-        """The node's clock (ROS time: the wall clock, or /clock with use_sim_time), s; header stamps are on it."""
+        """The loop's clock: ROS time (the wall clock, or /clock with ``use_sim_time``), s; header stamps are on it."""
         return self.get_clock().now().nanoseconds * 1e-9
 
     def refuse(self, source: str, reason: str) -> None:

@@ -5,15 +5,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
+from matplotlib.figure import Figure
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from fruitservo.experiments.campaign import CampaignSpec, run_campaign  # noqa: E402
-from fruitservo.plots import save_figure  # noqa: E402
-from fruitservo.robot import DEFAULT_ARM  # noqa: E402
+from fruitservo.experiments.campaign import CampaignSpec, run_campaign
+from fruitservo.plots import save_figure
+from fruitservo.robot import DEFAULT_ARM
 
 
 def method_row(method: str, rows: list[dict]) -> dict:
@@ -40,7 +37,8 @@ def markdown_table(table: list[dict]) -> str:
 
 def box_plots(rows_by_method: dict[str, list[dict]], path: Path, title: str) -> Path:
     """Box plots of motion time and final error per method."""
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    fig = Figure(figsize=(9, 3.8))
+    axes = fig.subplots(1, 2)
     names = list(rows_by_method)
     for ax, key, label in ((axes[0], "motion_time_s", "motion time (s)"), (axes[1], "error_mm", "final error (mm)")):
         ax.boxplot([[float(r[key]) for r in rows_by_method[m]] for m in names], tick_labels=names)

@@ -140,7 +140,10 @@ class FaultyServo(Servo):
 
 
 def trial_config(cfg: FruitservoConfig, arm, q0_rad: Array, fault: str) -> FruitservoConfig:  # type: ignore[no-untyped-def]
-    """The workspace fault's small box around the camera's start; every other fault keeps the configured one."""
+    """The workspace fault's small box around the camera's start, and a box out of reach for the joint-margin
+    fault (so that the joint limit, not the box, stops the hostile joint); the others keep the configured box."""
+    if fault == "joint margin":
+        return from_dict({"safety": {"workspace_min_m": [-9.0] * 3, "workspace_max_m": [9.0] * 3}}, cfg)
     if fault != "workspace":
         return cfg
     p = (arm.T_base_ee(q0_rad) @ cfg.hand_eye.T_ee_cam)[:3, 3]
@@ -237,12 +240,13 @@ def _score(trace: Trace, arm, cfg: FruitservoConfig, fault: str, onset: float) -
     before = sorted({x for time_s, r in zip(trace.t_s, trace.reasons) if time_s < start for x in r})
     expected = FAULTS[fault]
     moving = [float(np.max(np.abs(cmd))) for time_s, cmd in zip(trace.t_s, trace.commands) if time_s < onset]
+    moved = any(bool(np.any(cmd)) for cmd in trace.commands)  # the small box is there from the start
     by_safety = any(str(e) in given for e in expected)
     # The servo may stop the arm on its own first (a frozen camera that shows no fruit is "target lost"):
     # a stop with a fault's name counts as the reason, "reached" under a fault does not.
     by_servo = not by_safety and trace.servo_status in SERVO_FAULT_STOPS
     return {"onset_s": onset, "speed_at_onset_rad_s": moving[-1] if moving else 0.0,
-            "engaged": start == 0.0 or (bool(trace.t_s) and trace.t_s[-1] >= onset),
+            "engaged": moved if fault == "workspace" else bool(trace.t_s) and trace.t_s[-1] >= onset,
             "at_rest": trace.at_rest, "peak_accel_rad_s2": accel,
             "accel_ok": accel <= cfg.limits.joint_accel_rad_s2 * (1.0 + 1e-6), "limit_crossings": crossings,
             "outside_box_mm": outside_mm, "reasons": "; ".join(given),

@@ -16,18 +16,15 @@ import json
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+from matplotlib.figure import Figure
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from fruitservo.config import PAPER_METHOD, from_dict, paper_method  # noqa: E402
-from fruitservo.experiments.campaign import CampaignSpec, run_campaign  # noqa: E402
-from fruitservo.plots import save_figure  # noqa: E402
-from fruitservo.robot import DEFAULT_ARM  # noqa: E402
-from fruitservo.robot.arm import load_arm  # noqa: E402
-from fruitservo.runs import SimRun, run_sim  # noqa: E402
+from fruitservo.config import PAPER_METHOD, from_dict, paper_method
+from fruitservo.experiments.campaign import CampaignSpec, run_campaign
+from fruitservo.plots import save_figure
+from fruitservo.robot import DEFAULT_ARM
+from fruitservo.robot.arm import load_arm
+from fruitservo.runs import SimRun, run_sim
 
 METHODS = ("traditional", "discontinuous", "continuous")
 # The paper's Table 1: (mean, max |.|, variance) per axis and combined, mm; mean motion time s; share under 4 mm.
@@ -42,7 +39,8 @@ PAPER_SINGULAR = {"final_mm": (-1.44, -0.38, 59.61), "error_mm": 1.53, "drift_ra
 
 
 def _variants_figure(runs: dict[str, SimRun], path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig = Figure(figsize=(7, 3.5))
+    ax = fig.subplots()
     for method, run in runs.items():
         tel = run.record.telemetry
         t = np.array([x.t_s for x in tel]) - tel[0].t_s

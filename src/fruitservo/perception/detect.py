@@ -8,6 +8,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from fruitservo.config import perception_default as default
 from fruitservo.geometry import Array
 
 
@@ -38,10 +39,10 @@ class Detector(Protocol):
 class HsvThresholds:
     """Red fruit in OpenCV's HSV (H in 0-179, red wraps around 0/180): H <= h_low_max or H >= h_high_min."""
 
-    h_low_max: int = 12
-    h_high_min: int = 165
-    s_min: int = 90
-    v_min: int = 50
+    h_low_max: int = default("h_low_max")
+    h_high_min: int = default("h_high_min")
+    s_min: int = default("s_min")
+    v_min: int = default("v_min")
 
 
 def red_mask(hsv: Array, thr: HsvThresholds) -> Array:

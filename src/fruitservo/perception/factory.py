@@ -41,6 +41,13 @@ def make_perception(cfg: FruitservoConfig) -> FruitPerception:
     """Detector, segmentation and fit, and the fruit lock, from the configuration (the lock lets a fruit go
     after the servo's own ``limits.lost_timeout_s``)."""
     params, camera = cfg.perception, cfg.camera
-    fit = FitParams(thresholds=thresholds(params), erode_px=params.erode_px, dilate_px=params.dilate_px)
-    lock = FruitLock(LockParams(lost_after_s=cfg.limits.lost_timeout_s), principal_point_px=(camera.u0_px, camera.v0_px))
+    fit = FitParams(thresholds=thresholds(params), erode_px=params.erode_px, dilate_px=params.dilate_px,
+                    box_margin=params.fit_box_margin, border_px=params.fit_border_px,
+                    hull_tolerance_px=params.fit_hull_tolerance_px, inlier_px=params.fit_inlier_px,
+                    ransac_iterations=params.fit_ransac_iterations, min_points=params.fit_min_points,
+                    max_points=params.fit_max_points, min_inlier_share=params.fit_min_inlier_share,
+                    min_arc_rad=params.fit_min_arc_rad)
+    lock = FruitLock(LockParams(choose=params.lock_choose, gate_radius_share=params.lock_gate_radius_share,
+                                gate_min_px=params.lock_gate_min_px, max_radius_ratio=params.lock_max_radius_ratio,
+                                lost_after_s=cfg.limits.lost_timeout_s), principal_point_px=(camera.u0_px, camera.v0_px))
     return FruitPerception(make_detector(params), lock, fit, camera=PinholeIntrinsics(camera.f_px, camera.u0_px, camera.v0_px))

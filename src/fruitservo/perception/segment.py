@@ -14,26 +14,27 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from fruitservo.config import perception_default as default
 from fruitservo.geometry import Array
 from fruitservo.perception.detect import Box, HsvThresholds, red_mask
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FitParams:
-    """Segmentation and fit settings (pixels)."""
+    """Segmentation and fit settings (pixels); the defaults and meanings are ``[perception]``'s ``fit_*``."""
 
     thresholds: HsvThresholds = HsvThresholds()
-    erode_px: int = 3
-    dilate_px: int = 3
-    box_margin: float = 0.15           # grow the box by this share of its size before segmenting
-    border_px: float = 2.0             # contour points this close to the image edge are not fruit edge
-    hull_tolerance_px: float = 1.5     # points farther inside the convex hull are in a concavity
-    inlier_px: float = 1.5             # RANSAC inlier band: this plus 1 % of the radius
-    ransac_iterations: int = 64
-    min_points: int = 12
-    max_points: int = 400              # longer contours are thinned evenly before the fit
-    min_inlier_share: float = 0.5
-    min_arc_rad: float = 2.0           # inliers must cover at least this much of the circle
+    erode_px: int = default("erode_px")
+    dilate_px: int = default("dilate_px")
+    box_margin: float = default("fit_box_margin")
+    border_px: float = default("fit_border_px")
+    hull_tolerance_px: float = default("fit_hull_tolerance_px")
+    inlier_px: float = default("fit_inlier_px")
+    ransac_iterations: int = default("fit_ransac_iterations")
+    min_points: int = default("fit_min_points")
+    max_points: int = default("fit_max_points")
+    min_inlier_share: float = default("fit_min_inlier_share")
+    min_arc_rad: float = default("fit_min_arc_rad")
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,10 +8,13 @@ itself: a new target needs ``reset``.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
 
+from fruitservo.config import LimitParams
+from fruitservo.config import perception_default as default
 from fruitservo.perception.segment import CircleFit
 
 
@@ -26,13 +29,14 @@ class LockState(enum.StrEnum):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LockParams:
-    """Gating of the lock. Distances in px, times in s."""
+    """Gating of the lock, distances in px, times in s: defaults and meanings are ``[perception]``'s ``lock_*``
+    (``lost_after_s`` is the servo's ``limits.lost_timeout_s``)."""
 
-    choose: str = "nearest"          # first target: "nearest" to the principal point, or "largest"
-    gate_radius_share: float = 0.5   # accept within this share of the radius of the predicted centre ...
-    gate_min_px: float = 12.0        # ... but never less than this
-    max_radius_ratio: float = 1.35   # radius may change by at most this factor between sightings
-    lost_after_s: float = 0.3       # the pipeline sets the servo's limits.lost_timeout_s
+    choose: str = default("lock_choose")
+    gate_radius_share: float = default("lock_gate_radius_share")
+    gate_min_px: float = default("lock_gate_min_px")
+    max_radius_ratio: float = default("lock_max_radius_ratio")
+    lost_after_s: float = dataclasses.field(default_factory=lambda: LimitParams().lost_timeout_s)
 
 
 class FruitLock:

@@ -1,6 +1,6 @@
 """The MuJoCo engine: arm tracking, rendered camera with latency, rangefinder laser, pushes, ground truth.
 
-It implements the loop's ``Engine`` protocol like the point engine. The arm is streamed joint
+It implements the ``sim.devices.Engine`` protocol like the point engine. The arm is streamed joint
 positions the way an industrial arm's position interface takes them: a command received at one
 control period is executed over the next (one period of delay), the servo having already held it
 inside the joint speed and acceleration limits. The fruit and branches run at the finer physics
@@ -9,17 +9,14 @@ step underneath.
 
 from __future__ import annotations
 
-import os
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco  # fruitservo.sim (imported first, as this module's package) chose the offscreen GL backend
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from fruitservo.config import FruitservoConfig  # noqa: E402
-from fruitservo.geometry import Array, invert_T, make_T, transform_point  # noqa: E402
-from fruitservo.sim.disturbance import Push, push_force  # noqa: E402
-from fruitservo.sim.scene import SceneHandles  # noqa: E402
-from fruitservo.sim.sensors import LaserNoise, SensorFrame  # noqa: E402
+from fruitservo.config import FruitservoConfig
+from fruitservo.geometry import Array, invert_T, make_T, transform_point
+from fruitservo.sim.disturbance import Push, push_force
+from fruitservo.sim.scene import SceneHandles
+from fruitservo.sim.sensors import LaserNoise, SensorFrame
 
 
 class MujocoSim:
