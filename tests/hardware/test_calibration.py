@@ -42,6 +42,14 @@ def render(model, data, camera="cam"):
         return renderer.render().copy()
 
 
+def write_views(folder, images):
+    """The images as PNG files in a new ``folder``, as the calibrate command reads them."""
+    folder.mkdir()
+    for k, image in enumerate(images):
+        cv2.imwrite(str(folder / f"view{k:02d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    return folder
+
+
 def board_views(folder, board=CHESSBOARD, n=14, seed=0, partial=False):
     """A fixed camera at the origin and the board at random tilts and places in front of it; ``partial``
     puts each board 0.2-0.26 m away and shifted so that part of it is outside the image."""
@@ -75,10 +83,7 @@ def test_camera_calibration_recovers_the_intrinsics(tmp_path, capsys):
     assert result.views >= 9 and result.rms_px < 0.3
     assert K[0, 0] == pytest.approx(CAM.f_px, rel=0.005) and K[1, 1] == pytest.approx(CAM.f_px, rel=0.005)
     assert K[0, 2] == pytest.approx(CAM.u0_px, rel=0.005) and K[1, 2] == pytest.approx(CAM.v0_px, rel=0.005)
-    folder = tmp_path / "views"
-    folder.mkdir()
-    for k, image in enumerate(images):
-        cv2.imwrite(str(folder / f"view{k:02d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    folder = write_views(tmp_path / "views", images)
     assert main(["calibrate", "camera", str(folder), "--board", "9x6", "--square", "0.025", "--out", str(tmp_path / "cam.yaml")]) == 0
     assert "RMS reprojection error" in capsys.readouterr().out
     loaded = load_intrinsics(tmp_path / "cam.yaml")
@@ -99,10 +104,7 @@ def test_a_charuco_board_seen_in_part_calibrates_the_camera(tmp_path, capsys):
     assert result.views >= 9 and result.rms_px < 0.5
     assert K[0, 0] == pytest.approx(CAM.f_px, rel=0.01) and K[1, 1] == pytest.approx(CAM.f_px, rel=0.01)
     assert K[0, 2] == pytest.approx(CAM.u0_px, abs=4.0) and K[1, 2] == pytest.approx(CAM.v0_px, abs=4.0)
-    folder = tmp_path / "views"
-    folder.mkdir()
-    for k, image in enumerate(images):
-        cv2.imwrite(str(folder / f"view{k:02d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    folder = write_views(tmp_path / "views", images)
     assert main(["calibrate", "camera", str(folder), "--charuco", "10x7", "--square", "0.025", "--marker", "0.018",
                  "--out", str(tmp_path / "cam.yaml")]) == 0
     assert load_intrinsics(tmp_path / "cam.yaml").K[0, 0] == pytest.approx(CAM.f_px, rel=0.01)

@@ -194,6 +194,14 @@ class Trace:
     servo_status: str = ""  # how the servo itself ended, with its detail
     servo_detail: str = ""
 
+    def finish(self, engine, servo: Servo) -> Trace:  # type: ignore[no-untyped-def]
+        """The engine's state after the last command, whether it is at rest, and how the servo ended."""
+        self.q_rad.append(engine.sense().q_rad)
+        self.camera_m.append(engine.T_world_cam()[:3, 3].copy())
+        self.at_rest = bool(engine.at_rest and self.commands and not np.any(self.commands[-1]))
+        self.servo_status, self.servo_detail = str(servo.status), servo._sup.detail
+        return self
+
 
 def _drive(engine, servo: Servo, safety: SafetyLayer, perception, fault: str, onset: float) -> Trace:  # type: ignore[no-untyped-def]
     from fruitservo.loop import PickLoop, run_devices
@@ -213,12 +221,7 @@ def _drive(engine, servo: Servo, safety: SafetyLayer, perception, fault: str, on
     run_devices(loop, devices.camera, devices.laser, devices.arm, devices.clock, period, keep,
                 max_cycles=int((onset + AFTER_S) / period), settle_cycles=int(AFTER_S / period),
                 at_rest=lambda: engine.at_rest)
-    final = engine.sense()
-    trace.q_rad.append(final.q_rad)
-    trace.camera_m.append(engine.T_world_cam()[:3, 3].copy())
-    trace.at_rest = bool(engine.at_rest and trace.commands and not np.any(trace.commands[-1]))
-    trace.servo_status, trace.servo_detail = str(servo.status), servo._sup.detail
-    return trace
+    return trace.finish(engine, servo)
 
 
 def _score(trace: Trace, arm, cfg: FruitservoConfig, fault: str, onset: float) -> dict:  # type: ignore[no-untyped-def]

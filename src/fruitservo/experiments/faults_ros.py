@@ -70,11 +70,6 @@ def drive_node(sim, arm, cfg: FruitservoConfig, servo: Servo, safety: SafetyLaye
             sim.apply(command)
             if (not node.loop.active or safety.latched) and not np.any(command) and sim.at_rest:
                 break
-        final = sim.sense()
-        trace.q_rad.append(final.q_rad)
-        trace.camera_m.append(sim.T_world_cam()[:3, 3].copy())
-        trace.at_rest = bool(sim.at_rest and trace.commands and not np.any(trace.commands[-1]))
-        trace.servo_status, trace.servo_detail = str(servo.status), servo._sup.detail
-        return trace
+        return trace.finish(sim, servo)
     finally:
         node.destroy_node()
