@@ -216,7 +216,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     """The paper's experiments with a report."""
     from fruitservo.experiments.paper import run_paper_experiments
 
-    report = run_paper_experiments(Path(args.out), args.trials, args.workers, args.seed)
+    report = run_paper_experiments(Path(args.out), args.trials, args.workers, args.seed, args.arm)
     print(f"report written to {report}")
     return 0
 
@@ -475,6 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--seed", type=int, default=0)
     experiment.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     experiment.add_argument("--out", default="runs/experiment-paper")
+    experiment.add_argument("--arm", default=DEFAULT_ARM, help="jaka_zu3 (the paper's, default), ur5e or a URDF path")
     experiment.set_defaults(func=cmd_experiment)
 
     evalp = sub.add_parser("eval-perception", help="detection and fit figures on a YOLO-format labelled folder")

@@ -90,19 +90,21 @@ def _table1(ours: dict[str, dict], improved: dict[str, dict], trials: int) -> st
     return "\n".join(lines)
 
 
-def run_paper_experiments(out_dir: Path, trials: int = 20, workers: int = 2, seed: int = 0) -> Path:
-    """Run everything and write ``report.md`` (with its PNGs and ``results.json``) into ``out_dir``."""
+def run_paper_experiments(out_dir: Path, trials: int = 20, workers: int = 2, seed: int = 0,
+                          arm_name: str = DEFAULT_ARM) -> Path:
+    """Run everything on ``arm_name`` (the paper's JAKA Zu 3 by default) and write ``report.md`` (with its
+    PNGs and ``results.json``) into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    arm = load_arm(DEFAULT_ARM)
+    arm = load_arm(arm_name)
     variants = {m: run_sim(arm, paper_method(from_dict({"control": {"method": m}})), "paper-nonsingular", seed)
                 for m in METHODS}
     _variants_figure(variants, out_dir / "fig10_variants_vz.png")
     defaults = run_sim(arm, from_dict({}), "paper-nonsingular", seed).summary
     tables, improved = {}, {}
     for label, scenario in (("no disturbance", "paper-nonsingular"), ("with disturbance", "disturbed")):
-        spec = CampaignSpec(scenario, "continuous", trials, seed, "mujoco", PAPER_METHOD)
+        spec = CampaignSpec(scenario, "continuous", trials, seed, "mujoco", PAPER_METHOD, arm_name)
         tables[label] = _stats(run_campaign(spec, out_dir / f"campaign-{scenario}", workers).rows)
-        spec = CampaignSpec(scenario, "continuous", trials, seed, "mujoco")
+        spec = CampaignSpec(scenario, "continuous", trials, seed, "mujoco", arm=arm_name)
         improved[label] = _stats(run_campaign(spec, out_dir / f"campaign-{scenario}-defaults", workers).rows)
     singular_dir = out_dir / "singular"
     singular = run_sim(arm, paper_method(from_dict({})), "paper-singular", seed, singular_dir)
@@ -112,6 +114,8 @@ def run_paper_experiments(out_dir: Path, trials: int = 20, workers: int = 2, see
     sigma = np.array([x.sigma_min for x in singular.record.telemetry])
     t = np.array([x.t_s for x in singular.record.telemetry])
     inside = t[sigma < 0.30]
+    region = (f"is below w0 = 0.30 from {inside[0]:.2f} s to {inside[-1]:.2f} s of a" if inside.size else
+              "stays above w0 = 0.30 (no singular region on this arm's path) over a")
     results = {"variants": {m: r.summary.as_dict() for m, r in variants.items()}, "table1": tables,
                "defaults": {"continuous": defaults.as_dict(), "table1": improved},
                "singular": s.as_dict() | {"singular_from_s": float(inside[0]) if inside.size else None,
@@ -121,10 +125,10 @@ def run_paper_experiments(out_dir: Path, trials: int = 20, workers: int = 2, see
     saving = 1.0 - cont.motion_time_s / trad.motion_time_s
     report = f"""# The paper's experiments, reproduced in simulation
 
-MuJoCo engine, JAKA Zu 3, rendered 640 x 480 camera, colour detector + HSV segmentation +
+MuJoCo engine, {arm.name}, rendered 640 x 480 camera, colour detector + HSV segmentation +
 robust circle fit, rangefinder laser. Seed {seed}; Table 1 from {trials} randomised trials each
 (fruit radius around 47 mm, fruit place around the start, leaves, light; with disturbance also
-two slow pushes on the fruit). Regenerate with `fruitservo experiment paper --trials {trials}`.
+two slow pushes on the fruit). Regenerate with `fruitservo experiment paper --trials {trials}{'' if arm_name == DEFAULT_ARM else f' --arm {arm_name}'}`.
 
 ## 1. The three variants (paper Fig. 10)
 
@@ -150,10 +154,10 @@ Each cell: mean / maximum absolute value / variance, mm.
 
 ## 3. The singular path (paper Figs. 11-13)
 
-The servo path crosses the wrist singularity (q5 through 0): the smallest singular value (mm
-units) is below w0 = 0.30 from {results['singular']['singular_from_s']:.2f} s to {results['singular']['singular_to_s']:.2f} s of a
+On the JAKA Zu 3 the servo path crosses the wrist singularity (q5 through 0); another arm starts with
+its camera in the same place. The smallest singular value (mm units) {region}
 {s.motion_time_s:.2f} s motion and falls to {s.min_sigma:.4f}; the damping rises to lambda0 (1 - s/w0). Peak joint speed
-{s.peak_joint_speed_rad_s:.3f} rad/s (limits 3.14-3.84 rad/s).
+{s.peak_joint_speed_rad_s:.3f} rad/s (limits {min(arm.limits.qd_max_rad_s):.2f}-{max(arm.limits.qd_max_rad_s):.2f} rad/s).
 
 | | ours | paper |
 | --- | --- | --- |
