@@ -183,7 +183,7 @@ class TrialRecord:
     fruit_cam_m: list[Array] = field(default_factory=list)
     q_rad: list[Array] = field(default_factory=list)
     T_world_cam: list[Array] = field(default_factory=list)
-    t_s: list[float] = field(default_factory=list)
+    t_s: list[float] = field(default_factory=list)  # the loop's clock at each cycle
     commands: list[Array] = field(default_factory=list)
     safety: list[SafetyStatus] = field(default_factory=list)
     final_fruit_cam_m: Array | None = None
@@ -214,7 +214,7 @@ def run_trial(
             record.T_world_cam.append(dev.T_world_cam)  # type: ignore[attr-defined]
             if on_cycle is not None:
                 on_cycle(frame, cycle.telemetry)
-        record.t_s.append(frame.t_s)
+        record.t_s.append(dev.time_s())  # type: ignore[attr-defined]  # the loop's clock
         record.commands.append(cycle.command_rad_s)
         record.safety.append(cycle.safety)
 

@@ -40,21 +40,25 @@ class EngineDevices:
         self.T_world_cam: Array = engine.T_world_cam()
 
     def sense(self) -> float:
-        """Sense the engine for a new cycle; returns its time, s."""
+        """Sense the engine for a new cycle; returns the cycle's time on the loop's clock, s."""
         self.frame, self.T_world_cam = self.engine.sense(), self.engine.T_world_cam()
+        return self.time_s()
+
+    def time_s(self) -> float:
+        """The present frame's time on the loop's clock, s: the engine's own (a subclass may run another clock)."""
         return self.frame.t_s
 
     def camera_frame(self) -> CameraFrame:
-        f = self.frame
-        stamp = f.image_t_s if math.isfinite(f.image_t_s) else f.t_s
+        f, now = self.frame, self.time_s()
+        stamp = now - (f.t_s - f.image_t_s) if math.isfinite(f.image_t_s) else now  # the camera's latency kept
         return CameraFrame(f.image, stamp, f.observation if f.image is None else None)
 
     def range_reading(self) -> RangeReading:
         f = self.frame
-        return RangeReading(f.laser_range_m, f.t_s, "" if f.laser_range_m is not None else "nothing in the beam")
+        return RangeReading(f.laser_range_m, self.time_s(), "" if f.laser_range_m is not None else "nothing in the beam")
 
     def joint_reading(self) -> JointReading:
-        return JointReading(self.frame.q_rad, self.frame.t_s)
+        return JointReading(self.frame.q_rad, self.time_s())
 
 
 class _Reader(Generic[Reading]):
@@ -91,7 +95,7 @@ class _Clock:
     def now(self) -> float:
         if self._first:  # the frame sensed when the devices were made is the first cycle's
             self._first = False
-            return self._d.frame.t_s
+            return self._d.time_s()
         return self._d.sense()
 
     def wait_until(self, t_s: float) -> None:
