@@ -15,7 +15,6 @@ the simulators (``run_trial``), a plain-Python hardware loop (``run_devices``, s
 
 from __future__ import annotations
 
-import math
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -120,8 +119,7 @@ class PickLoop:
         if self.safety is None:
             out, verdict = qd, PASSED
         else:
-            q = self._q if self._q is not None else np.full(qd.size, math.nan)
-            out, verdict = self.safety.filter(qd, q, now)
+            out, verdict = self.safety.filter(qd, self._q, now)
         if self.active and self.servo.status is not Status.RUNNING and not np.any(out):
             self.active = False
         return Cycle(out, telemetry, verdict, tuple(dropped))

@@ -156,3 +156,12 @@ def test_the_loop_drops_a_refused_joint_state_with_its_reason(jaka):
     assert again.dropped and "not newer" in again.dropped[0]
     future = loop.cycle(Inputs(0.08, JointReading(Q_START, 5.0)))
     assert future.dropped and "ahead of the clock" in future.dropped[0]
+
+
+def test_no_joint_state_yet_brakes_without_latching(jaka):
+    loop = PickLoop(Servo(jaka, CFG), SafetyLayer(jaka, CFG))
+    waiting = loop.cycle(Inputs(0.0))
+    assert not np.any(waiting.command_rad_s) and Stop.STALE_JOINTS in waiting.safety.reasons
+    assert not waiting.safety.latched and waiting.telemetry is None
+    moving = loop.cycle(Inputs(0.04, JointReading(Q_START, 0.04)))
+    assert moving.safety.latched is False and Stop.STALE_JOINTS not in moving.safety.reasons

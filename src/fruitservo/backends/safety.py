@@ -172,8 +172,9 @@ class SafetyLayer:
         elif now_s - content.since_s > p.max_input_age_s:
             self._trip(Stop.FROZEN_CAMERA, f"the same image for {now_s - content.since_s:.3f} s while the arm moves")
 
-    def filter(self, qd_wanted: object, q_rad: object, now_s: float) -> tuple[Array, SafetyStatus]:
-        """The command the arm may execute now, and why it differs from the servo's if it does."""
+    def filter(self, qd_wanted: object, q_rad: object | None, now_s: float) -> tuple[Array, SafetyStatus]:
+        """The command the arm may execute now, and why it differs from the servo's if it does (``q_rad``
+        None: no joint state received yet, so nothing may move)."""
         dt = self._interval(now_s)
         q = self._joint_state(q_rad)
         wanted = self._command(qd_wanted)
@@ -199,7 +200,9 @@ class SafetyLayer:
             return self.period_s if math.isnan(last) and math.isfinite(now_s) else 0.0
         return min(max(now_s - last, 0.0), 2.0 * self.period_s)
 
-    def _joint_state(self, q_rad: object) -> Array | None:
+    def _joint_state(self, q_rad: object | None) -> Array | None:
+        if q_rad is None:
+            return self._q  # none received yet: the joints' stream is stale, which brakes
         q = np.asarray(q_rad, dtype=float) if _is_vector(q_rad) else None
         if q is None or q.shape != self._qd.shape or not np.all(np.isfinite(q)):
             self._trip(Stop.NON_FINITE, f"joint state {_shape_of(q_rad)} is not {self._qd.size} finite angles")
