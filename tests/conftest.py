@@ -62,5 +62,6 @@ def _node(monkeypatch, *parameters):
 
 @pytest.fixture
 def node_process(monkeypatch):
-    """The ROS 2 suite's node on the wall clock (watchdog 0.5 s, for loaded machines)."""
-    yield from _node(monkeypatch, "safety.max_input_age_s:=0.5")
+    """The ROS 2 suite's node on the wall clock (watchdog 0.5 s, for loaded machines), images subscribed
+    reliably (a best-effort 900 kB frame is lost whole with one fragment, often on a loaded machine)."""
+    yield from _node(monkeypatch, "safety.max_input_age_s:=0.5", "image_reliable:=true")

@@ -15,7 +15,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy", reason="the ROS 2 suite runs in the .venv-ros environment (scripts/test)")
 
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState, Range  # noqa: E402
 from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -275,7 +275,7 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(bench_context
     bench = rclpy.create_node("hostile_bench", context=context)
     pubs = {"joints": bench.create_publisher(JointState, "/joint_states", qos_profile_sensor_data),
             "range": bench.create_publisher(Range, "/laser/range", qos_profile_sensor_data),
-            "image": bench.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data),
+            "image": bench.create_publisher(Image, "/camera/image_raw", QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)),
             "info": bench.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)}
     commands, statuses = [], []
     received = []  # when each command arrived, monotonic s
@@ -318,7 +318,8 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(bench_context
                 break
         assert proc.poll() is None, "the node died on a malformed message"
         moving = commands[-1].copy()
-        assert np.max(np.abs(moving)) > 0.05
+        assert np.max(np.abs(moving)) > 0.05, [{k: s.get(k) for k in ("status", "detail", "safety", "safety_detail",
+                                                                      "dropped", "waiting")} for s in statuses[-4:]]
         n_before = len(commands)
         proc.send_signal(signum)
         proc.wait(timeout=20)
