@@ -85,6 +85,13 @@ class Bench:
         self.start = self.node.create_client(Trigger, "/fruitservo/start_pick")
         self.joint_names = jaka.joint_names
 
+    @classmethod
+    def connected(cls, jaka, compressed):
+        """A bench whose node has come up (its start service answers)."""
+        bench = cls(jaka, compressed)
+        assert bench.start.wait_for_service(timeout_sec=30), "the fruitservo node did not come up"
+        return bench
+
     def wall_now(self):
         return self.node.get_clock().now().nanoseconds * 1e-9
 
@@ -161,8 +168,7 @@ def _check_and_report(bench, sim, jaka, final, label, compressed, bound):
 @pytest.mark.parametrize("sim_clock_node", [False, True], ids=["raw", "compressed"], indirect=True)
 def test_the_ros2_node_drives_the_simulated_pick(sim_clock_node, jaka):
     proc, compressed = sim_clock_node
-    bench = Bench(jaka, compressed)
-    assert bench.start.wait_for_service(timeout_sec=30), "the fruitservo node did not come up"
+    bench = Bench.connected(jaka, compressed)
     with sim_scenario("paper-nonsingular", jaka, CFG, seed=0).make_sim(jaka, CFG) as sim:
         for _ in range(3):  # let the node see the arm before the pick starts
             frame = sim.sense()
@@ -194,8 +200,7 @@ def test_the_ros2_node_drives_the_simulated_pick(sim_clock_node, jaka):
 @pytest.mark.parametrize("wall_clock_node", [False, True], ids=["raw", "compressed"], indirect=True)
 def test_the_ros2_node_drives_the_simulated_pick_in_real_time(wall_clock_node, jaka):
     proc, compressed = wall_clock_node
-    bench = Bench(jaka, compressed)
-    assert bench.start.wait_for_service(timeout_sec=30), "the fruitservo node did not come up"
+    bench = Bench.connected(jaka, compressed)
     with sim_scenario("paper-nonsingular", jaka, CFG, seed=0).make_sim(jaka, CFG) as sim:
         for _ in range(5):
             bench.publish(sim.sense(), bench.wall_now())
