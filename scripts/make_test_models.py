@@ -20,6 +20,8 @@ from pathlib import Path
 import torch
 from ultralytics import YOLO
 
+from fruitservo.perception.train import clean_metadata
+
 IMGSZ = 160
 
 
@@ -30,6 +32,8 @@ def export_ultralytics(yaml_text: str, name: str, out: Path, **export_args: obje
         model = YOLO(str(cfg))
         onnx = model.export(format="onnx", imgsz=IMGSZ, simplify=True, dynamic=False, opset=17, **export_args)
         shutil.copyfile(onnx, out / f"{name}.onnx")
+    layout = name.split("_")[0]
+    clean_metadata(out / f"{name}.onnx", f"tiny untrained YOLO test model ({layout} layout), made by scripts/make_test_models.py")
 
 
 def tiny(yaml_path: Path, nc: int) -> str:
