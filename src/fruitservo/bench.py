@@ -77,36 +77,35 @@ def bench_sim(repeats: int = 2) -> dict[str, float]:
             "cycle_p99_ms": float(np.percentile(cycle_ms, 99)), "real_time_factor": sim_s / wall_s}
 
 
-def bench_perception(repeats: int = 30) -> dict[str, dict[str, float]]:
-    """Per-stage perception time on a rendered 640 x 480 frame of paper-nonsingular, ms (median)."""
-    from fruitservo.perception.factory import builtin_model_path, make_detector
-    from fruitservo.perception.segment import FitParams, PinholeIntrinsics, fit_mask, segment_box
+def bench_perception(frames: int = 60) -> dict[str, dict[str, float]]:
+    """Time per 640 x 480 frame of the whole perception chain (detector, fit, lock), ms: median and mean
+    over ``frames`` frames of the orchard scene with the fruit locked. The YOLO paths run the shipped float
+    and int8 models on the whole frame every time, and the int8 model tracking on a crop (the default:
+    the whole frame every ``perception.full_frame_every`` frames)."""
+    from fruitservo.config import from_dict
+    from fruitservo.perception.factory import make_perception
     from fruitservo.sim.scenarios import sim_scenario
 
     arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
-    with sim_scenario("paper-nonsingular", arm, cfg).make_sim(arm, cfg) as sim:
+    with sim_scenario("orchard", arm, cfg).make_sim(arm, cfg) as sim:
         frame = sim.render()
-    cam = PinholeIntrinsics(cfg.camera.f_px, cfg.camera.u0_px, cfg.camera.v0_px)
-    params, results = FitParams(), {}
-    detectors = {"color": cfg.perception}
-    if builtin_model_path().exists():
-        detectors["yolo"] = dataclasses.replace(cfg.perception, detector="yolo", color_fallback=False)
-    for name, perception_params in detectors.items():
-        detector = make_detector(perception_params)
-        times: dict[str, list[float]] = {"detector": [], "segmentation": [], "fit": []}
-        for _ in range(repeats):
+    paths = {
+        "color": {},
+        "yolo_float_full_frame": {"detector": "yolo", "model": "builtin", "track_crop": False},
+        "yolo_int8_full_frame": {"detector": "yolo", "track_crop": False},
+        "yolo_float_tracking": {"detector": "yolo", "model": "builtin"},
+        "yolo_int8_tracking": {"detector": "yolo"},
+    }
+    results = {}
+    for name, overrides in paths.items():
+        perception = make_perception(from_dict({"perception": overrides}, cfg))
+        perception.observe(frame, 0.0)  # the first frame locks the fruit and warms the session up
+        times = []
+        for k in range(1, frames + 1):
             t0 = time.perf_counter()
-            boxes = detector.detect(frame)
-            t1 = time.perf_counter()
-            segmented = segment_box(frame, boxes[0], params) if boxes else None
-            t2 = time.perf_counter()
-            if segmented is not None:
-                fit_mask(*segmented, frame.shape[:2], params, cam)
-            t3 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2)):
-                times[key].append(dt * 1e3)
-        results[name] = {k: float(np.median(v)) for k, v in times.items()}
-        results[name]["total"] = sum(results[name].values())
+            perception.observe(frame, 0.04 * k)
+            times.append((time.perf_counter() - t0) * 1e3)
+        results[name] = {"median": float(np.median(times)), "mean": float(np.mean(times))}
     return results
 
 
@@ -136,7 +135,7 @@ def collect(repeats: int = 20, campaign: bool = True) -> dict[str, float]:
     figures |= {"mujoco_render_ms": sim["render_ms"], "mujoco_cycle_ms": sim["cycle_ms"],
                 "mujoco_cycle_p99_ms": sim["cycle_p99_ms"], "mujoco_real_time_factor": sim["real_time_factor"]}
     for name, t in bench_perception().items():
-        figures |= {f"perception_{name}_{stage}_ms": value for stage, value in t.items()}
+        figures |= {f"perception_{name}_{stat}_ms": value for stat, value in t.items()}
     if campaign:
         c = bench_campaign(max(20, repeats * 10))
         figures |= {"campaign_point_trials_per_min_1_worker": 60.0 * c["point_1"],

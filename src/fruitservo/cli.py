@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -11,13 +12,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fruitservo.config import METHODS, ConfigError, FruitservoConfig, describe, from_dict, load_config, to_dict
+from fruitservo.config import (
+    FIT_METHODS, METHODS, ConfigError, FruitservoConfig, PerceptionParams, describe, from_dict, load_config, to_dict,
+)
 from fruitservo.robot import DEFAULT_ARM
 
 if TYPE_CHECKING:
     from fruitservo.calibration import Board
     from fruitservo.metrics import TrialSummary
     from fruitservo.perception.detect import Detector
+    from fruitservo.perception.pipeline import BoxFit
 
 
 # the names of sim.scenarios.SIM_SCENARIOS, kept here so that the CLI starts without Pinocchio
@@ -221,14 +225,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
-def _eval_rendered(detector: Detector, as_json: bool) -> int:
+def _eval_rendered(detector: Detector, fit: BoxFit, as_json: bool) -> int:
     """The fit on rendered views with known truth: unoccluded by depth, leaf-hidden, border-cut."""
-    import dataclasses
-
     from fruitservo.config import CameraParams
     from fruitservo.sim.views import rendered_evaluation
 
-    results = rendered_evaluation(CameraParams(), detector)
+    results = rendered_evaluation(CameraParams(), detector, fit)
     if as_json:
         print(json.dumps([None if r is None else dataclasses.asdict(r) for r in results], indent=1))
         return 0
@@ -240,34 +242,52 @@ def _eval_rendered(detector: Detector, as_json: bool) -> int:
     for (case, z), rows in groups.items():
         print(f"{case:<12} {z * 1000:7.0f} {len(rows):5d} {np.median([r.centre_px for r in rows]):23.2f} "
               f"{np.median([r.radius_rel for r in rows]) * 100:22.2f}")
+    plain = [r.centre_px for r in results if r is not None and r.case == "unoccluded"]
+    print(f"unoccluded: centre error median {np.median(plain):.3f} px over {len(plain)} views")
     print(f"{sum(r is None for r in results)} of {len(results)} views had no fit")
     return 0
 
 
 def cmd_eval_perception(args: argparse.Namespace) -> int:
-    """Detection precision, recall, mAP@0.5 and the fit against the boxes on a YOLO-format folder."""
-    from fruitservo.config import PerceptionParams
-    from fruitservo.perception.evaluate import evaluate
-    from fruitservo.perception.factory import make_detector
+    """Detection mAP over all scores, the operating point, and the fit and the box against the labels."""
+    from fruitservo.config import CameraParams
+    from fruitservo.perception.evaluate import EVAL_MIN_SCORE, evaluate
+    from fruitservo.perception.factory import make_box_fit, make_detector
+    from fruitservo.perception.segment import PinholeIntrinsics
 
     params = PerceptionParams(detector=args.detector, model=args.model or "builtin", color_fallback=False,
-                              score_threshold=args.score_threshold, class_id=args.class_id, yolo_input_px=args.input_size)
+                              score_threshold=args.score_threshold, class_id=args.class_id,
+                              yolo_input_px=args.input_size, fit=args.fit)
     if args.rendered:
-        return _eval_rendered(make_detector(params), args.json)
+        cam = CameraParams()
+        return _eval_rendered(make_detector(params), make_box_fit(params, PinholeIntrinsics(cam.f_px, cam.u0_px, cam.v0_px)),
+                              args.json)
     if not (args.images and args.labels):
         raise ConfigError("eval-perception", None, "IMAGES_DIR LABELS_DIR, or --rendered")
-    report = evaluate(Path(args.images), Path(args.labels), make_detector(params))
+    every_score = dataclasses.replace(params, score_threshold=EVAL_MIN_SCORE)
+    report = evaluate(Path(args.images), Path(args.labels), make_detector(every_score), make_box_fit(params),
+                      fit_name=args.fit, score_threshold=args.score_threshold, hue_shift_deg=args.hue_shift)
     if args.json:
         print(json.dumps(report.as_dict(), indent=2))
         return 0
     r = report
-    print(f"{r.images} images, {r.labelled_fruit} labelled fruit, {r.detections} detections ({args.detector})")
-    print(f"precision {r.precision:.3f}, recall {r.recall:.3f}, mAP@0.5 {r.map50:.3f}")
-    print(f"fit of {r.fitted} matched fruit against the boxes: centre error median {r.centre_error_median_px:.2f} px "
+    shifted = f", hues turned by {args.hue_shift:g} deg" if args.hue_shift else ""
+    print(f"{r.images} images from {len(r.photos)} photos{shifted}, {r.labelled_fruit} labelled fruit, "
+          f"{r.detections} detections ({args.detector}, input {args.input_size or 'as trained'})")
+    print(f"mAP@0.5 {r.map50:.3f}, mAP@0.5:0.95 {r.map50_95:.3f} (all scores); at score >= {r.score_threshold:g}: "
+          f"precision {r.precision:.3f}, recall {r.recall:.3f}")
+    print(f"fit '{r.fit}' on {r.matched} matched apples: {r.fit_failures} failures ({r.fit_failure_rate * 100:.1f} %); "
+          f"counting failures as infinite errors: centre error median {r.centre_error_median_px:.2f} px "
           f"(p90 {r.centre_error_p90_px:.2f}), radius error median {r.radius_error_median_pct:.1f} % "
           f"(p90 {r.radius_error_p90_pct:.1f}) of (w + h) / 4")
-    print(f"per image: detector {r.detect_ms:.1f} ms, segmentation {r.segment_ms:.1f} ms, fit {r.fit_ms:.1f} ms, "
-          f"total {r.total_ms:.1f} ms")
+    print(f"the detection box itself: centre error median {r.box_centre_error_median_px:.2f} px, radius error median "
+          f"{r.box_radius_error_median_pct:.1f} %")
+    print(f"per image: detector {r.detect_ms:.1f} ms, fit {r.fit_ms:.1f} ms, total {r.total_ms:.1f} ms")
+    if args.per_photo:
+        print(f"{'photo':<10} {'tiles':>5} {'labelled':>8} {'matched':>7} {'fit failed':>10} {'centre err median (px)':>22}")
+        for p in r.photos:
+            print(f"{p.photo:<10} {p.tiles:5d} {p.labelled_fruit:8d} {p.matched:7d} {p.fit_failures:10d} "
+                  f"{p.centre_error_median_px:22.2f}")
     return 0
 
 
@@ -377,15 +397,35 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
     from fruitservo.perception.train import TrainSettings, train_detector
 
     settings = TrainSettings(imgsz=args.imgsz, epochs=args.epochs, time_h=args.time_h, device=args.device)
-    if not args.export_only and not args.dataset:
+    if not (args.export_only or args.resume) and not args.dataset:
         raise ConfigError("train-detector", None, "a DATASET folder (or --export-only to export a finished run)")
     if args.export_only:
         from fruitservo.perception.train import export_detector
 
         onnx = export_detector(Path(args.out), settings)
     else:
-        onnx = train_detector(Path(args.dataset), Path(args.out), settings)
+        onnx = train_detector(Path(args.dataset or "."), Path(args.out), settings, resume=args.resume)
     print(f"model written to {onnx}")
+    return 0
+
+
+def cmd_quantize_detector(args: argparse.Namespace) -> int:
+    """An int8 copy of a YOLO detector, calibrated on a folder of training images."""
+    from fruitservo.config import BUILTIN_MODELS
+    from fruitservo.perception.evaluate import IMAGE_SUFFIXES
+    from fruitservo.perception.factory import builtin_model_path
+    from fruitservo.perception.quantize import quantize_detector
+
+    model = builtin_model_path(args.model) if args.model in BUILTIN_MODELS else Path(args.model)
+    if not model.is_file():
+        raise ConfigError("--model", args.model, "builtin, or the path of an existing ONNX file")
+    images = sorted(p for p in Path(args.images).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)[: args.max_images] \
+        if Path(args.images).is_dir() else []
+    if not images:
+        raise ConfigError("images", args.images, "a folder of calibration images (training tiles, not held-out ones)")
+    out = quantize_detector(model, images, Path(args.out), args.input_size)
+    print(f"int8 model written to {out}, calibrated on {len(images)} images at {args.input_size} px; "
+          f"check it with fruitservo eval-perception --model {out}")
     return 0
 
 
@@ -484,7 +524,13 @@ def build_parser() -> argparse.ArgumentParser:
     evalp.add_argument("--rendered", action="store_true", help="rendered views with known truth instead of a folder")
     evalp.add_argument("--detector", choices=("yolo", "color"), default="yolo")
     evalp.add_argument("--model", help="YOLO ONNX file (default: the shipped apple model)")
-    evalp.add_argument("--score-threshold", type=float, default=0.25)
+    evalp.add_argument("--score-threshold", type=float, default=0.25,
+                       help="the operating point (precision, recall, the fit's apples); mAP is over all scores")
+    evalp.add_argument("--fit", choices=FIT_METHODS, default=PerceptionParams().fit,
+                       help="the fruit's circle in a box: hsv (the paper's), edge or box")
+    evalp.add_argument("--hue-shift", type=float, default=0.0, help="turn every hue by this many degrees first "
+                       "(60: red apples become yellow-green)")
+    evalp.add_argument("--per-photo", action="store_true", help="print a row per source photo")
     evalp.add_argument("--class-id", type=int, default=-1, help="YOLO class to keep (-1: any)")
     evalp.add_argument("--input-size", type=int, default=0, help="YOLO input long side for dynamic models (0: as trained)")
     evalp.add_argument("--json", action="store_true")
@@ -523,9 +569,18 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--imgsz", type=int, default=416)
     train.add_argument("--epochs", type=int, default=300)
     train.add_argument("--time-h", type=float, default=None, help="wall-time budget in hours")
+    train.add_argument("--resume", action="store_true", help="go on with the interrupted run in --out")
     train.add_argument("--device", default="cpu")
     train.add_argument("--export-only", action="store_true", help="validate and export the best checkpoint in --out")
     train.set_defaults(func=cmd_train_detector)
+
+    quant = sub.add_parser("quantize-detector", help="int8 copy of a YOLO detector, calibrated on training images")
+    quant.add_argument("images", help="folder of calibration images (training tiles)")
+    quant.add_argument("--model", default="builtin", help="builtin (the shipped float model) or an ONNX file")
+    quant.add_argument("--out", default="model_int8.onnx")
+    quant.add_argument("--input-size", type=int, default=PerceptionParams().yolo_input_px)
+    quant.add_argument("--max-images", type=int, default=100)
+    quant.set_defaults(func=cmd_quantize_detector)
     return parser
 
 

@@ -333,23 +333,43 @@ class HandEyeParams(_Validated):
 
 
 
+FIT_METHODS = ("hsv", "edge", "box")
+BUILTIN_MODELS = {"builtin": "apple_yolov8n.onnx", "builtin-int8": "apple_yolov8n_int8.onnx"}
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PerceptionParams(_Validated):
     """Detector choice, YOLO thresholds and the paper's HSV segmentation."""
 
     _section: ClassVar[str] = "perception"
     detector: str = _p("color", None, "color (HSV blobs) or yolo (ONNX model)")
-    model: str = _p("builtin", None, "YOLO ONNX file, or builtin for the shipped apple model")
+    model: str = _p("builtin-int8", None, "YOLO ONNX file, or builtin-int8 / builtin for the shipped apple model "
+                    "(int8, or float)")
     class_id: int = _p(-1, Range(-1, 10000), "YOLO class to keep (-1: any; 47 is apple in COCO)")
     score_threshold: float = _p(0.25, Range(0.0, 1.0), "YOLO score threshold")
     iou_threshold: float = _p(0.45, Range(0.0, 1.0), "YOLO non-maximum suppression IoU threshold")
     device: str = _p("cpu", None, "cpu or cuda (falls back to cpu when ONNX Runtime has no CUDA)")
     yolo_input_px: int = _p(320, Range(0, 4096), "long side of the input for dynamic-size YOLO exports, px (0: as trained)")
     color_fallback: bool = _p(True, None, "with yolo, also propose colour blobs the model missed (close-up fruit)")
+    track_crop: bool = _p(True, None, "with yolo and a fruit locked, detect on a crop around it; the whole frame while "
+                          "the lock is unsure, when the crop finds nothing, and every full_frame_every frames")
+    track_crop_share: float = _p(2.5, Range(1.0), "the crop's side in diameters of the locked fruit")
+    track_crop_min_px: int = _p(96, Range(16, 4096), "the crop's smallest side, px")
+    track_crop_input_px: int = _p(128, Range(32, 4096), "YOLO input for the crop (long side, a multiple of 32), px")
+    full_frame_every: int = _p(10, Range(1, 100000), "while tracking, every this many frames the whole frame again")
     h_low_max: int = _p(12, Range(0, 179), "red hue: H <= this (OpenCV's 0-179 scale) ...")
     h_high_min: int = _p(165, Range(0, 179), "... or H >= this (red wraps around 0/180)")
     s_min: int = _p(90, Range(0, 255), "saturation floor")
     v_min: int = _p(50, Range(0, 255), "value floor")
+    fit: str = _p("hsv", None, "the fruit's circle in a box: hsv (the paper's H-channel segmentation), edge "
+                  "(colour-agnostic radial edges, kept where they agree with the box) or box ((w + h) / 4)")
+    edge_rays: int = _p(72, Range(8, 4096), "edge fit: rays from the box centre")
+    edge_search: float = _p(0.3, Range(0.0, 0.9, lo_open=True), "edge fit: the rays search radii within this share "
+                            "of the box radius")
+    edge_min_strength: float = _p(0.3, FRACTION, "edge fit: a ray's edge weaker than this share of the median is "
+                                  "dropped")
+    fit_agree_share: float = _p(0.15, POSITIVE, "edge fit: kept only if its centre and radius are within this share of "
+                                "the box radius of the box's; else the box")
     erode_px: int = _p(3, Range(1, 31), "erosion kernel, px")
     dilate_px: int = _p(3, Range(1, 31), "dilation kernel, px")
     fit_box_margin: float = _p(0.15, Range(0.0, 1.0), "each detection box grows by this share of its size before "
@@ -379,16 +399,21 @@ class PerceptionParams(_Validated):
                               f"at least fit_min_points = {self.fit_min_points}")
         if self.detector not in ("color", "yolo"):
             raise ConfigError("perception.detector", self.detector, "color or yolo")
+        if self.fit not in FIT_METHODS:
+            raise ConfigError("perception.fit", self.fit, " or ".join(FIT_METHODS))
         if self.device not in ("cpu", "cuda"):
             raise ConfigError("perception.device", self.device, "cpu or cuda")
         if self.h_low_max >= self.h_high_min:
             raise ConfigError("perception.h_low_max", self.h_low_max,
                               f"below h_high_min = {self.h_high_min} (the two red hue bands may not cross)")
+        if self.track_crop_input_px % 32:
+            raise ConfigError("perception.track_crop_input_px", self.track_crop_input_px,
+                              "a multiple of 32 (the YOLO networks' stride)")
         if self.yolo_input_px != 0 and (self.yolo_input_px < 32 or self.yolo_input_px % 32):
             raise ConfigError("perception.yolo_input_px", self.yolo_input_px,
                               "0 (as trained) or a multiple of 32 from 32 up (the YOLO networks' stride)")
-        if self.model != "builtin" and not Path(self.model).is_file():
-            raise ConfigError("perception.model", self.model, "builtin, or the path of an existing ONNX file")
+        if self.model not in BUILTIN_MODELS and not Path(self.model).is_file():
+            raise ConfigError("perception.model", self.model, "builtin-int8, builtin, or the path of an existing ONNX file")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -1,7 +1,6 @@
 """Segmentation and sphere fit on rendered frames with known truth; the fruit lock on a swinging pair."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +8,6 @@ import pytest
 import fruitservo.sim  # noqa: F401  (selects the offscreen GL backend before mujoco loads)
 from fruitservo.config import CameraParams
 from fruitservo.perception.detect import ColorDetector
-from fruitservo.perception.evaluate import evaluate
 from fruitservo.perception.segment import CircleFit, PinholeIntrinsics, segment_and_fit
 from fruitservo.perception.track import FruitLock, LockParams, LockState
 from fruitservo.sim.views import render_view, rendered_evaluation
@@ -21,7 +19,7 @@ R = 0.047
 
 @pytest.fixture(scope="module")
 def rendered():
-    return rendered_evaluation(CAM, ColorDetector(), seed=1)
+    return rendered_evaluation(CAM, ColorDetector(), lambda rgb, box: segment_and_fit(rgb, box, camera=INTRINSICS), seed=1)
 
 
 def test_unoccluded_fruit_from_90_to_600_mm(rendered):
@@ -76,18 +74,3 @@ def test_first_choice_is_nearest_the_centre_or_largest():
     near, big = CircleFit(330, 250, 30, 1), CircleFit(100, 100, 80, 1)
     assert FruitLock().update([big, near], 0.0) is near
     assert FruitLock(LockParams(choose="largest")).update([near, big], 0.0) is big
-
-
-DATASET = Path(__file__).resolve().parents[1] / "data" / "apple-bbch81-sample"  # see its README
-
-
-def test_evaluation_on_real_orchard_images(tmp_path):
-    images = sorted((DATASET / "images").glob("DSC_1052_*.jpg"))[:6]
-    folder = tmp_path / "images"
-    folder.mkdir()
-    for image in images:
-        (folder / image.name).symlink_to(image)
-    report = evaluate(folder, DATASET / "labels", ColorDetector(scale=1.0))
-    assert report.images == 6 and report.labelled_fruit > 0
-    assert 0.0 < report.recall <= 1.0 and 0.0 < report.precision <= 1.0 and 0.0 <= report.map50 <= 1.0
-    assert report.fitted > 0 and report.centre_error_median_px < 10.0

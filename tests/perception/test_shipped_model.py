@@ -24,6 +24,38 @@ def test_the_model_ships_with_its_card():
     assert YoloOnnxDetector(model, input_size=320)._size_for((480, 640)) == (256, 320)
 
 
+def test_the_models_carry_their_licence_and_no_build_paths():
+    import onnx
+
+    card = json.loads(builtin_model_path().with_name("apple_yolov8n.json").read_text())
+    assert card["licence"].startswith("AGPL-3.0")
+    for name in ("builtin", "builtin-int8"):
+        meta = {p.key: p.value for p in onnx.load(str(builtin_model_path(name))).metadata_props}
+        assert meta["license"].startswith("AGPL-3.0") and "fruitservo" in meta["author"]
+        assert "/" not in meta["description"], "the training machine's paths stay out of the model"
+
+
+def test_the_int8_model_keeps_its_head_in_float_and_finds_what_the_float_one_finds(jaka):
+    import onnx
+
+    from fruitservo.perception.quantize import head_nodes
+
+    graph = onnx.load(str(builtin_model_path())).graph
+    head = head_nodes(list(graph.node), graph.output[0].name)
+    assert head and all(name.startswith("/model.22/") and "/cv" not in name for name in head)
+    quantized = onnx.load(str(builtin_model_path("builtin-int8"))).graph
+    ops = {n.op_type for n in quantized.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+    assert not any(n.op_type == "QuantizeLinear" and n.name.startswith("/model.22/") and "/cv" not in n.name
+                   for n in quantized.node)
+    cfg = FruitservoConfig()
+    with sim_scenario("orchard", jaka, cfg).make_sim(jaka, cfg) as sim:
+        frame = sim.render()
+    floats = YoloOnnxDetector(builtin_model_path(), input_size=320).detect(frame)
+    ints = YoloOnnxDetector(builtin_model_path("builtin-int8"), input_size=320).detect(frame)
+    assert floats and ints and box_iou(floats[0], ints[0]) >= 0.85 and abs(floats[0].score - ints[0].score) <= 0.1
+
+
 def test_it_finds_the_target_apple_in_a_rendered_frame(jaka):
     cfg = FruitservoConfig()
     with sim_scenario("paper-nonsingular", jaka, cfg).make_sim(jaka, cfg) as sim:
@@ -49,6 +81,7 @@ def test_the_cascade_adds_only_what_the_primary_missed():
     assert boxes[0] is a and len(boxes) == 2 and box_iou(boxes[1], b) == 1.0 and boxes[1].score == 0.35
     assert isinstance(make_detector(from_dict({"perception": {"detector": "yolo"}}).perception), CascadeDetector)
     assert isinstance(make_detector(FruitservoConfig().perception), ColorDetector)
+    assert FruitservoConfig().perception.model == "builtin-int8"
 
 
 def test_the_pick_with_the_yolo_detector(jaka):

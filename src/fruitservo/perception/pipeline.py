@@ -1,38 +1,108 @@
-"""Image to fruit observation: detector, segmentation and circle fit per box, then the lock."""
+"""Image to fruit observation: detector, the fruit's circle in each box, then the lock."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
 
 from fruitservo.control.servo import FruitObservation
 from fruitservo.geometry import Array
 from fruitservo.perception.detect import Box, Detector
+from fruitservo.perception.edge import EdgeParams, box_circle, edge_fit, fuse_with_box
 from fruitservo.perception.segment import CircleFit, FitParams, PinholeIntrinsics, segment_and_fit
-from fruitservo.perception.track import FruitLock
+from fruitservo.perception.track import FruitLock, LockState
+
+BoxFit = Callable[[Array, Box], CircleFit | None]  # the fruit's circle in one detection box of an image
+
+
+def fit_in_box(
+    rgb: Array, box: Box, method: str, fit: FitParams, edge: EdgeParams, camera: PinholeIntrinsics | None = None
+) -> CircleFit | None:
+    """The fruit's circle in a detection box by the ``perception.fit`` method: ``hsv`` (the paper's; ``None``
+    when the segmentation gives no trustworthy circle), ``edge`` (the edge fit, or the box where they
+    disagree) or ``box``."""
+    if method == "hsv":
+        return segment_and_fit(rgb, box, fit, camera)
+    if method == "edge":
+        return fuse_with_box(edge_fit(rgb, box, fit, edge, camera), box, edge.agree_share)
+    if method == "box":
+        return box_circle(box)
+    raise ValueError(f"unknown fit method {method!r}: hsv, edge or box")
+
+
+@dataclass(frozen=True, slots=True)
+class CropTracking:
+    """Detection on a crop around the locked fruit: ``detector`` (``None``: always the whole frame), the crop's
+    side in fruit diameters and at least ``min_px``, and the whole frame again every ``full_every`` frames."""
+
+    detector: Detector | None = None
+    share: float = 2.5
+    min_px: int = 96
+    full_every: int = 10
+
+
+def crop_around(u_px: float, v_px: float, r_px: float, image_hw: tuple[int, int], share: float,
+                min_px: int) -> tuple[int, int, int, int]:
+    """The square (x0, y0, x1, y1) of side max(min_px, share * 2 r) centred on (u, v), clipped to the image."""
+    half = max(min_px, share * 2.0 * r_px) / 2.0
+    h, w = image_hw
+    x0, y0 = int(np.clip(u_px - half, 0, w - 1)), int(np.clip(v_px - half, 0, h - 1))
+    x1, y1 = int(np.clip(np.ceil(u_px + half), x0 + 1, w)), int(np.clip(np.ceil(v_px + half), y0 + 1, h))
+    return x0, y0, x1, y1
 
 
 class FruitPerception:
-    """The paper's perception chain with a swappable detector."""
+    """The paper's perception chain with a swappable detector and fit."""
 
     def __init__(
         self, detector: Detector, lock: FruitLock, fit_params: FitParams | None = None, max_boxes: int = 8,
-        camera: PinholeIntrinsics | None = None,
+        camera: PinholeIntrinsics | None = None, fit_method: str = "hsv", edge_params: EdgeParams | None = None,
+        crop: CropTracking | None = None,
     ) -> None:
         self.detector, self.lock, self.camera = detector, lock, camera
         self.fit_params = fit_params or FitParams()
+        self.fit_method, self.edge_params = fit_method, edge_params or EdgeParams()
+        self.crop = crop or CropTracking()
         self.max_boxes = max_boxes
-        self.last_boxes: list[Box] = []
-        self.last_fit: CircleFit | None = None
+        self.reset()
 
     def reset(self) -> None:
         """A new pick: no fruit locked."""
         self.lock.reset()
-        self.last_boxes, self.last_fit = [], None
+        self.last_boxes: list[Box] = []
+        self.last_fit: CircleFit | None = None
+        self.last_crop: tuple[int, int, int, int] | None = None  # where the last frame was searched, None: whole
+        self._frames_since_full = 0
+
+    def _detect(self, rgb: Array, t_s: float) -> list[Box]:
+        """Boxes on the crop around the locked fruit while the lock is sure, else (or if the crop has none) on
+        the whole frame."""
+        self.last_crop = None
+        target, crop = self.lock.target, self.crop
+        tracking = (crop.detector is not None and target is not None and self.lock.state is LockState.LOCKED
+                    and self._frames_since_full + 1 < crop.full_every)
+        if tracking:
+            assert crop.detector is not None and target is not None  # checked just above
+            u, v = self.lock.predicted_px(t_s)
+            x0, y0, x1, y1 = crop_around(u, v, target.r_px, rgb.shape[:2], crop.share, crop.min_px)
+            boxes = [Box(b.x0 + x0, b.y0 + y0, b.x1 + x0, b.y1 + y0, b.score, b.class_id)
+                     for b in crop.detector.detect(np.ascontiguousarray(rgb[y0:y1, x0:x1]))]
+            if boxes:
+                self._frames_since_full += 1
+                self.last_crop = (x0, y0, x1, y1)
+                return boxes
+        self._frames_since_full = 0
+        return self.detector.detect(rgb)
 
     def observe(self, rgb: Array, t_s: float) -> FruitObservation | None:
         """The locked fruit's circle in this frame, or ``None``."""
-        self.last_boxes = self.detector.detect(rgb)[: self.max_boxes]
+        self.last_boxes = self._detect(rgb, t_s)[: self.max_boxes]
         region = self.lock.search_region_px(t_s)
         boxes = self.last_boxes if region is None else [b for b in self.last_boxes if _overlaps(b, region)]
-        fits = [f for f in (segment_and_fit(rgb, b, self.fit_params, self.camera) for b in boxes) if f is not None]
+        fits = [f for f in (fit_in_box(rgb, b, self.fit_method, self.fit_params, self.edge_params, self.camera)
+                            for b in boxes) if f is not None]
         self.last_fit = self.lock.update(fits, t_s)
         if self.last_fit is None:
             return None

@@ -72,7 +72,7 @@ class FruitLock:
         """Circle (u, v, radius) where the locked fruit can be this frame, or ``None`` when any place can do."""
         if self.target is None or self.state is LockState.LOST:
             return None
-        u, v = self._predicted(t_s)
+        u, v = self.predicted_px(t_s)
         gate = max(self.params.gate_min_px, self.params.gate_radius_share * self.target.r_px)
         return u, v, gate + self.params.max_radius_ratio * self.target.r_px
 
@@ -82,7 +82,8 @@ class FruitLock:
         u0, v0 = self.principal_point_px
         return min(candidates, key=lambda c: math.hypot(c.u_px - u0, c.v_px - v0))
 
-    def _predicted(self, t_s: float) -> tuple[float, float]:
+    def predicted_px(self, t_s: float) -> tuple[float, float]:
+        """Where the locked fruit's centre is expected at ``t_s`` (its last place moved on at its image speed), px."""
         assert self.target is not None  # only asked for while a fruit is locked
         dt = t_s - self._t_seen_s
         return self.target.u_px + self._velocity_px_s[0] * dt, self.target.v_px + self._velocity_px_s[1] * dt
@@ -90,7 +91,7 @@ class FruitLock:
     def _match(self, candidates: list[CircleFit], t_s: float) -> CircleFit | None:
         p, last = self.params, self.target
         assert last is not None  # only matched while a fruit is locked
-        u, v = self._predicted(t_s)
+        u, v = self.predicted_px(t_s)
         gate = max(p.gate_min_px, p.gate_radius_share * last.r_px)
         inside = [
             c for c in candidates

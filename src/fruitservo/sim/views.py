@@ -18,6 +18,7 @@ import numpy as np
 from fruitservo.config import CameraParams
 from fruitservo.geometry import Array
 from fruitservo.perception.detect import Detector
+from fruitservo.perception.pipeline import BoxFit
 from fruitservo.sim.layout import apple_colour, leaf_colour
 from fruitservo.sim.scene import vertical_fov_deg
 
@@ -39,8 +40,10 @@ def view_truth(c_cam_m: Array, radius_m: float, cam: CameraParams) -> ViewTruth:
 
 def render_view(
     c_cam_m: Array, radius_m: float, cam: CameraParams, rng: np.random.Generator, leaf_third: bool = False,
+    rgba: tuple[float, float, float, float] | None = None,
 ) -> Array:
-    """RGB image of an apple at ``c_cam_m`` (optical frame, m); ``leaf_third`` hides its top third behind a leaf."""
+    """RGB image of an apple at ``c_cam_m`` (optical frame, m); ``leaf_third`` hides its top third behind a leaf;
+    ``rgba`` colours the apple (default: a ripe red)."""
     spec = mujoco.MjSpec()
     spec.visual.quality.offsamples = 0
     spec.visual.map.znear = 0.001
@@ -52,7 +55,8 @@ def render_view(
     spec.visual.headlight.ambient = [0.35] * 3
     # foliage and ground behind the apple
     world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[3, 3, 0.01], pos=[0, 0, 2.5], rgba=[0.22, 0.42, 0.16, 1])
-    world.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[radius_m, 0, 0], pos=c_cam_m, rgba=apple_colour(rng))
+    world.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[radius_m, 0, 0], pos=c_cam_m,
+                   rgba=apple_colour(rng) if rgba is None else rgba)
     if leaf_third:
         top = np.array(c_cam_m) - [0.0, radius_m / 3.0, 0.0]   # the leaf's lower edge: a third of the diameter down
         depth = float(c_cam_m[2]) - radius_m - 0.004
@@ -81,21 +85,18 @@ class ViewError:
     radius_rel: float
 
 
-def fit_error(c_cam_m: Array, radius_m: float, cam: CameraParams, detector: Detector, rng: np.random.Generator,
-              case: str = "unoccluded") -> ViewError | None:
-    """Render a view of ``case`` (unoccluded or leaf), run detector, segmentation and sphere fit,
-    and compare the fit nearest the truth with it; ``None`` when nothing was fitted."""
-    from fruitservo.perception.segment import PinholeIntrinsics, segment_and_fit
-
+def fit_error(c_cam_m: Array, radius_m: float, cam: CameraParams, detector: Detector, fit: BoxFit,
+              rng: np.random.Generator, case: str = "unoccluded") -> ViewError | None:
+    """Render a view of ``case`` (unoccluded or leaf), run the detector and ``fit`` in each box, and compare
+    the circle nearest the truth with it; ``None`` when nothing was fitted."""
     image = render_view(np.asarray(c_cam_m), radius_m, cam, rng, leaf_third=case == "leaf")
     truth = view_truth(np.asarray(c_cam_m), radius_m, cam)
-    intrinsics = PinholeIntrinsics(cam.f_px, cam.u0_px, cam.v0_px)
-    fits = [f for f in (segment_and_fit(image, b, camera=intrinsics) for b in detector.detect(image)) if f is not None]
+    fits = [f for f in (fit(image, b) for b in detector.detect(image)) if f is not None]
     if not fits:
         return None
-    fit = min(fits, key=lambda f: math.hypot(f.u_px - truth.u_px, f.v_px - truth.v_px))
-    return ViewError(case, float(c_cam_m[2]), math.hypot(fit.u_px - truth.u_px, fit.v_px - truth.v_px),
-                     abs(fit.r_px - truth.r_px) / truth.r_px)
+    best = min(fits, key=lambda f: math.hypot(f.u_px - truth.u_px, f.v_px - truth.v_px))
+    return ViewError(case, float(c_cam_m[2]), math.hypot(best.u_px - truth.u_px, best.v_px - truth.v_px),
+                     abs(best.r_px - truth.r_px) / truth.r_px)
 
 
 def border_place(z_m: float, radius_m: float, cam: CameraParams, edge: str) -> Array:
@@ -106,9 +107,10 @@ def border_place(z_m: float, radius_m: float, cam: CameraParams, edge: str) -> A
     return np.array([(u - cam.u0_px) * z_m / cam.f_px, (v - cam.v0_px) * z_m / cam.f_px, z_m])
 
 
-def rendered_evaluation(cam: CameraParams, detector: Detector, seed: int = 0, per_depth: int = 3) -> list[ViewError | None]:
+def rendered_evaluation(cam: CameraParams, detector: Detector, fit: BoxFit, seed: int = 0,
+                        per_depth: int = 3) -> list[ViewError | None]:
     """Unoccluded fruit from 90 to 600 mm at random places inside the image, a third hidden by a
-    leaf, and a third cut by each border."""
+    leaf, and a third cut by each border; ``fit`` gives the circle in a box."""
     rng = np.random.default_rng(seed)
     radius = 0.047
     results = []
@@ -116,10 +118,10 @@ def rendered_evaluation(cam: CameraParams, detector: Detector, seed: int = 0, pe
         room = max(0.0, 230.0 - cam.f_px * radius / z) * z / cam.f_px
         for _ in range(per_depth):
             results.append(fit_error(np.array([rng.uniform(-room, room), rng.uniform(-room, room), z]), radius, cam,
-                                     detector, rng))
+                                     detector, fit, rng))
     for z in (0.15, 0.3, 0.5):
-        results.append(fit_error(np.array([0.01 * z / 0.3, -0.01 * z / 0.3, z]), radius, cam, detector, rng, "leaf"))
+        results.append(fit_error(np.array([0.01 * z / 0.3, -0.01 * z / 0.3, z]), radius, cam, detector, fit, rng, "leaf"))
     for z, edge in ((0.15, "right"), (0.3, "left"), (0.3, "bottom"), (0.5, "right")):
-        error = fit_error(border_place(z, radius, cam, edge), radius, cam, detector, rng)
+        error = fit_error(border_place(z, radius, cam, edge), radius, cam, detector, fit, rng)
         results.append(None if error is None else ViewError(f"border {edge}", error.z_m, error.centre_px, error.radius_rel))
     return results

@@ -1,0 +1,58 @@
+"""The colour-agnostic edge fit: exact on rendered apples of any colour, the box where it cannot be trusted."""
+
+import numpy as np
+import pytest
+
+import fruitservo.sim  # noqa: F401  (selects the offscreen GL backend before mujoco loads)
+from fruitservo.config import CameraParams, PerceptionParams
+from fruitservo.perception.detect import Box, ColorDetector
+from fruitservo.perception.edge import EdgeParams, edge_fit, fuse_with_box
+from fruitservo.perception.factory import make_box_fit
+from fruitservo.perception.segment import CircleFit, FitParams, PinholeIntrinsics, segment_and_fit
+from fruitservo.sim.views import render_view, rendered_evaluation, view_truth
+
+CAM = CameraParams()
+K = PinholeIntrinsics(CAM.f_px, CAM.u0_px, CAM.v0_px)
+R = 0.045
+COLOURS = {"green": (0.45, 0.7, 0.2, 1.0), "yellow": (0.85, 0.75, 0.25, 1.0), "red": (0.75, 0.08, 0.08, 1.0)}
+
+
+def noisy_box(truth, rng, share=0.06):
+    """A detection box around the true outline, each side off by up to ``share`` of the radius."""
+    d = rng.uniform(-share, share, 4) * truth.r_px
+    return Box(truth.u_px - truth.r_px + d[0], truth.v_px - truth.r_px + d[1],
+               truth.u_px + truth.r_px + d[2], truth.v_px + truth.r_px + d[3], 0.9)
+
+
+@pytest.mark.parametrize("colour", sorted(COLOURS))
+def test_apples_of_every_colour_are_fitted_to_a_fraction_of_a_pixel(colour):
+    rng = np.random.default_rng(3)
+    errors = []
+    for z in (0.15, 0.25, 0.4):
+        c = np.array([rng.uniform(-0.03, 0.03) * z / 0.3, rng.uniform(-0.02, 0.02) * z / 0.3, z])
+        image = render_view(c, R, CAM, rng, rgba=COLOURS[colour])
+        truth = view_truth(c, R, CAM)
+        fit = edge_fit(image, noisy_box(truth, rng), FitParams(), EdgeParams(), K)
+        assert fit is not None, f"{colour} apple at {z} m not fitted"
+        errors.append(np.hypot(fit.u_px - truth.u_px, fit.v_px - truth.v_px))
+        assert abs(fit.r_px - truth.r_px) / truth.r_px <= 0.02
+    assert np.median(errors) <= 0.3 and max(errors) <= 0.6
+    if colour != "red":  # the paper's H-channel fit sees no apple there
+        assert segment_and_fit(image, noisy_box(truth, rng), camera=K) is None
+
+
+def test_on_rendered_views_the_unoccluded_centre_error_median_is_within_a_fifth_of_a_pixel():
+    fit = make_box_fit(PerceptionParams(fit="edge"), K)
+    results = rendered_evaluation(CAM, ColorDetector(), fit, seed=1)
+    plain = [e for e in results[:18] if e is not None]
+    assert len(plain) == 18 and np.median([e.centre_px for e in plain]) <= 0.2
+    assert all(e is not None for e in results[18:]), "hidden and cut fruit get the box at least"
+
+
+def test_a_fit_that_disagrees_with_its_box_gives_way_to_the_box():
+    box = Box(100, 100, 160, 160, 0.9)
+    on_neighbour = CircleFit(175.0, 130.0, 30.0, 0.9, 30.0)
+    kept = CircleFit(131.0, 129.5, 31.0, 0.9, 31.0)
+    assert fuse_with_box(on_neighbour, box, 0.15).quality == 0.0  # the box: a place, not a measured outline
+    assert fuse_with_box(kept, box, 0.15) is kept
+    assert fuse_with_box(None, box, 0.15).u_px == 130.0
