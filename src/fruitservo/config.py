@@ -368,8 +368,14 @@ class PerceptionParams(_Validated):
                             "of the box radius")
     edge_min_strength: float = _p(0.3, FRACTION, "edge fit: a ray's edge weaker than this share of the median is "
                                   "dropped")
-    fit_agree_share: float = _p(0.15, POSITIVE, "edge fit: kept only if its centre and radius are within this share of "
-                                "the box radius of the box's; else the box")
+    fit_agree_share: float = _p(0.15, POSITIVE, "edge fit: kept only if each side of its outline is within this share "
+                                "of the box's half side of the box's (beyond it where the box is cut by the image "
+                                "border); else the box")
+    edge_trust_quality: float = _p(0.9, FRACTION, "edge fit: a fit of this quality or more (edges all round) is kept "
+                                   "whatever its box says")
+    edge_box_max_share: float = _p(0.5, FRACTION, "edge fit: where fit and box disagree, the box stands while its "
+                                   "long side is at most this share of the image's short side; a larger (close) "
+                                   "fruit gets the H-channel fit")
     erode_px: int = _p(3, Range(1, 31), "erosion kernel, px")
     dilate_px: int = _p(3, Range(1, 31), "dilation kernel, px")
     fit_box_margin: float = _p(0.15, Range(0.0, 1.0), "each detection box grows by this share of its size before "

@@ -6,8 +6,9 @@ import pytest
 import fruitservo.sim  # noqa: F401  (selects the offscreen GL backend before mujoco loads)
 from fruitservo.config import CameraParams, PerceptionParams
 from fruitservo.perception.detect import Box, ColorDetector
-from fruitservo.perception.edge import EdgeParams, edge_fit, fuse_with_box
+from fruitservo.perception.edge import EdgeParams, agrees_with_box, edge_fit
 from fruitservo.perception.factory import make_box_fit
+from fruitservo.perception.pipeline import fit_in_box
 from fruitservo.perception.segment import CircleFit, FitParams, PinholeIntrinsics, segment_and_fit
 from fruitservo.sim.views import render_view, rendered_evaluation, view_truth
 
@@ -50,9 +51,28 @@ def test_on_rendered_views_the_unoccluded_centre_error_median_is_within_a_fifth_
 
 
 def test_a_fit_that_disagrees_with_its_box_gives_way_to_the_box():
-    box = Box(100, 100, 160, 160, 0.9)
-    on_neighbour = CircleFit(175.0, 130.0, 30.0, 0.9, 30.0)
-    kept = CircleFit(131.0, 129.5, 31.0, 0.9, 31.0)
-    assert fuse_with_box(on_neighbour, box, 0.15).quality == 0.0  # the box: a place, not a measured outline
-    assert fuse_with_box(kept, box, 0.15) is kept
-    assert fuse_with_box(None, box, 0.15).u_px == 130.0
+    box, hw = Box(100, 100, 160, 160, 0.9), (480, 640)
+    on_neighbour = CircleFit(175.0, 130.0, 30.0, 0.5, 30.0)
+    kept = CircleFit(131.0, 129.5, 31.0, 0.5, 31.0)
+    assert not agrees_with_box(on_neighbour, box, 0.15, hw) and agrees_with_box(kept, box, 0.15, hw)
+    assert agrees_with_box(on_neighbour, box, 0.15, hw, trust_quality=0.5)  # edges all round: trusted
+    cut = Box(0, 100, 40, 160, 0.9)  # a fruit going on beyond the left border
+    assert agrees_with_box(CircleFit(10.0, 130.0, 30.0, 0.5, 30.0), cut, 0.15, hw)
+    assert not agrees_with_box(CircleFit(30.0, 130.0, 30.0, 0.5, 30.0), cut, 0.15, hw)  # reaches past the right side
+
+
+def test_the_edge_method_falls_back_to_a_small_box_and_to_the_colour_fit_for_a_close_fruit():
+    rng = np.random.default_rng(8)
+    far, near = np.array([0.01, 0.0, 0.4]), np.array([0.0, 0.0, 0.12])
+    params, fit = EdgeParams(), FitParams()
+    for c, colour in ((far, "green"), (near, "red")):
+        image = render_view(c, R, CAM, rng, rgba=COLOURS[colour])
+        truth = view_truth(c, R, CAM)
+        poor = Box(truth.u_px - 0.6 * truth.r_px, truth.v_px - 1.1 * truth.r_px, truth.u_px + 1.3 * truth.r_px,
+                   truth.v_px + 0.9 * truth.r_px, 0.4)  # shifted and squashed: the edge fit disagrees with it
+        result = fit_in_box(image, poor, "edge", fit, params, K)
+        assert result is not None
+        if colour == "green":  # small: the box stands (quality 0, no size measurement from it)
+            assert result.quality == 0.0 and result.u_px == pytest.approx((poor.x0 + poor.x1) / 2)
+        else:  # close and red: the H-channel fit, not the poor box
+            assert result.quality > 0.0 and np.hypot(result.u_px - truth.u_px, result.v_px - truth.v_px) <= 1.0

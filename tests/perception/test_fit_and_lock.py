@@ -74,3 +74,12 @@ def test_first_choice_is_nearest_the_centre_or_largest():
     near, big = CircleFit(330, 250, 30, 1), CircleFit(100, 100, 80, 1)
     assert FruitLock().update([big, near], 0.0) is near
     assert FruitLock(LockParams(choose="largest")).update([near, big], 0.0) is big
+
+
+def test_a_box_alone_places_the_fruit_but_does_not_set_its_image_speed():
+    lock = FruitLock()
+    lock.update([CircleFit(300.0, 200.0, 80.0, 0.8)], 0.0)
+    lock.update([CircleFit(302.0, 200.0, 80.0, 0.8)], 0.04)  # 50 px/s to the right
+    lock.update([CircleFit(280.0, 230.0, 70.0, 0.0)], 0.08)  # a poor box, 30 px off
+    u, v = lock.predicted_px(0.12)
+    assert (u, v) == pytest.approx((282.0, 230.0))  # from the box's place at the measured outlines' speed

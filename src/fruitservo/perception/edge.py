@@ -12,7 +12,7 @@ refined to a fraction of a pixel by a parabola through the peak and its neighbou
 than ``edge_min_strength`` of the median peak (a ray through foliage of the fruit's own shade) and
 peaks on the image border are dropped. The points go to the same robust fit as the segmented
 contour (``segment.robust_circle``: RANSAC, then least squares on the inliers; the exact cone of
-rays when the camera is known). ``fuse_with_box`` keeps the fit only where it agrees with the box.
+rays when the camera is known). ``agrees_with_box`` says whether the fit can be taken over its box.
 """
 
 from __future__ import annotations
@@ -30,12 +30,15 @@ from fruitservo.perception.segment import CircleFit, FitParams, PinholeIntrinsic
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EdgeParams:
-    """Ray search settings; the defaults and meanings are ``[perception]``'s ``edge_*`` and ``fit_agree_share``."""
+    """Ray search and fusion settings; the defaults and meanings are ``[perception]``'s ``edge_*`` and
+    ``fit_agree_share``."""
 
     rays: int = default("edge_rays")
     search: float = default("edge_search")
     min_strength: float = default("edge_min_strength")
     agree_share: float = default("fit_agree_share")
+    trust_quality: float = default("edge_trust_quality")
+    box_max_share: float = default("edge_box_max_share")
 
 
 def box_circle(box: Box) -> CircleFit:
@@ -49,8 +52,10 @@ def box_circle(box: Box) -> CircleFit:
 def edge_points(rgb: Array, box: Box, edge: EdgeParams, border_px: float) -> Array:
     """The strongest radial colour edge on each ray from the box centre (image coordinates, px)."""
     u_b, v_b = box.centre_px
-    r_b = ((box.x1 - box.x0) + (box.y1 - box.y0)) / 4.0
     h, w = rgb.shape[:2]
+    # a box cut by the image border keeps the fruit's diameter in its longest side at best
+    r_b = (max(box.x1 - box.x0, box.y1 - box.y0) / 2.0 if any(cut_sides(box, (h, w)))
+           else ((box.x1 - box.x0) + (box.y1 - box.y0)) / 4.0)
     reach = (1.0 + edge.search) * r_b + 2.0
     x0, y0 = max(0, int(u_b - reach)), max(0, int(v_b - reach))
     x1, y1 = min(w, int(np.ceil(u_b + reach)) + 1), min(h, int(np.ceil(v_b + reach)) + 1)
@@ -88,15 +93,45 @@ def edge_fit(rgb: Array, box: Box, fit: FitParams, edge: EdgeParams, camera: Pin
     return robust_circle(edge_points(rgb, box, edge, fit.border_px), fit, camera)
 
 
-def fuse_with_box(fit: CircleFit | None, box: Box, agree_share: float) -> CircleFit:
-    """The fit where it agrees with the box (centre within ``agree_share`` r_b of the box centre, radius
-    within that share of r_b), else the box itself: a fit pulled onto a neighbour, a leaf edge or the
-    blush is worse than the box that proposed it."""
-    boxed = box_circle(box)
-    if fit is None:
-        return boxed
-    tol = agree_share * boxed.r_px
-    outline_px = fit.edge_r_px if np.isfinite(fit.edge_r_px) else fit.r_px  # the cone's r is not the drawn radius
-    if np.hypot(fit.u_px - boxed.u_px, fit.v_px - boxed.v_px) > tol or abs(outline_px - boxed.r_px) > tol:
-        return boxed
-    return fit
+def cut_sides(box: Box, image_hw: tuple[int, int], margin_px: float = 1.0) -> tuple[bool, bool, bool, bool]:
+    """Which sides of ``box`` (left, top, right, bottom) lie on the image border: the fruit goes on beyond them."""
+    h, w = image_hw
+    return box.x0 <= margin_px, box.y0 <= margin_px, box.x1 >= w - 1 - margin_px, box.y1 >= h - 1 - margin_px
+
+
+def outline_box(fit: CircleFit, camera: PinholeIntrinsics | None) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) of the fitted outline as drawn: a circle, or with the camera the ellipse in which the
+    cone of rays tangent to the sphere (axis through (u, v), half-angle atan(edge_r / f)) meets the image."""
+    if camera is None or not np.isfinite(fit.edge_r_px):
+        return fit.u_px - fit.r_px, fit.v_px - fit.r_px, fit.u_px + fit.r_px, fit.v_px + fit.r_px
+    axis = np.array([(fit.u_px - camera.u0_px) / camera.f_px, (fit.v_px - camera.v0_px) / camera.f_px, 1.0])
+    axis /= np.linalg.norm(axis)
+    e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    alpha = np.arctan(fit.edge_r_px / camera.f_px)
+    phi = np.linspace(0.0, 2.0 * np.pi, 90, endpoint=False)[:, None]
+    rays = np.cos(alpha) * axis + np.sin(alpha) * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    rays = rays[rays[:, 2] > 1e-6]
+    u = camera.f_px * rays[:, 0] / rays[:, 2] + camera.u0_px
+    v = camera.f_px * rays[:, 1] / rays[:, 2] + camera.v0_px
+    return float(u.min()), float(v.min()), float(u.max()), float(v.max())
+
+
+def agrees_with_box(fit: CircleFit, box: Box, agree_share: float, image_hw: tuple[int, int],
+                    camera: PinholeIntrinsics | None = None, trust_quality: float = 1.0) -> bool:
+    """Whether a fit can be taken over the box that proposed it: each side of its outline within
+    ``agree_share`` of the box's half side of the box's side, and beyond it where the box is cut by the image
+    border; or a fit of ``trust_quality`` or more (edges all round the outline), whatever the box says. A fit
+    pulled onto a neighbour, a leaf edge or the blush disagrees."""
+    if fit.quality >= trust_quality:
+        return True
+    tol = agree_share * max(box.x1 - box.x0, box.y1 - box.y0) / 2.0
+    outward = (-1.0, -1.0, 1.0, 1.0)
+    for side, edge, is_cut, sign in zip(outline_box(fit, camera), (box.x0, box.y0, box.x1, box.y1),
+                                        cut_sides(box, image_hw), outward):
+        beyond = sign * (side - edge)  # how far the fit reaches past this side of the box
+        if beyond < -tol or (not is_cut and beyond > tol):
+            return False
+    return True
+

@@ -10,7 +10,7 @@ import numpy as np
 from fruitservo.control.servo import FruitObservation
 from fruitservo.geometry import Array
 from fruitservo.perception.detect import Box, Detector
-from fruitservo.perception.edge import EdgeParams, box_circle, edge_fit, fuse_with_box
+from fruitservo.perception.edge import EdgeParams, agrees_with_box, box_circle, edge_fit
 from fruitservo.perception.segment import CircleFit, FitParams, PinholeIntrinsics, segment_and_fit
 from fruitservo.perception.track import FruitLock, LockState
 
@@ -20,13 +20,22 @@ BoxFit = Callable[[Array, Box], CircleFit | None]  # the fruit's circle in one d
 def fit_in_box(
     rgb: Array, box: Box, method: str, fit: FitParams, edge: EdgeParams, camera: PinholeIntrinsics | None = None
 ) -> CircleFit | None:
-    """The fruit's circle in a detection box by the ``perception.fit`` method: ``hsv`` (the paper's; ``None``
-    when the segmentation gives no trustworthy circle), ``edge`` (the edge fit, or the box where they
-    disagree) or ``box``."""
+    """The fruit's circle in a detection box by the ``perception.fit`` method, or ``None``:
+
+    - ``hsv``: the paper's H-channel segmentation and fit (``None`` when it gives no trustworthy circle);
+    - ``edge``: the edge fit where it agrees with the box; else the box while it is small in the image (at most
+      ``edge.box_max_share`` of the image's short side); else, for a close fruit larger than the detector
+      learned to box well, the H-channel fit (``None`` without one);
+    - ``box``: the box's centre and (w + h) / 4."""
     if method == "hsv":
         return segment_and_fit(rgb, box, fit, camera)
     if method == "edge":
-        return fuse_with_box(edge_fit(rgb, box, fit, edge, camera), box, edge.agree_share)
+        found = edge_fit(rgb, box, fit, edge, camera)
+        if found is not None and agrees_with_box(found, box, edge.agree_share, rgb.shape[:2], camera, edge.trust_quality):
+            return found
+        if max(box.x1 - box.x0, box.y1 - box.y0) <= edge.box_max_share * min(rgb.shape[:2]):
+            return box_circle(box)
+        return segment_and_fit(rgb, box, fit, camera)
     if method == "box":
         return box_circle(box)
     raise ValueError(f"unknown fit method {method!r}: hsv, edge or box")

@@ -100,7 +100,9 @@ class FruitLock:
         return min(inside, key=lambda c: math.hypot(c.u_px - u, c.v_px - v), default=None)
 
     def _accept(self, fit: CircleFit, t_s: float) -> CircleFit:
-        if self.target is not None and t_s > self._t_seen_s:
+        # the image speed comes from measured outlines only: a detection box alone (quality 0) places the fruit
+        # but is too rough to differentiate (one poor box would send the prediction, and the gate, astray)
+        if self.target is not None and t_s > self._t_seen_s and fit.quality > 0.0 and self.target.quality > 0.0:
             dt = t_s - self._t_seen_s
             self._velocity_px_s = ((fit.u_px - self.target.u_px) / dt, (fit.v_px - self.target.v_px) / dt)
         self.target, self._t_seen_s, self.state = fit, t_s, LockState.LOCKED
