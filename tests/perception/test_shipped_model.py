@@ -87,3 +87,17 @@ def test_the_cascade_adds_only_what_the_primary_missed():
 def test_the_pick_with_the_yolo_detector(jaka):
     run = run_sim(jaka, from_dict({"perception": {"detector": "yolo"}}), "paper-nonsingular", seed=0)
     assert run.summary.success and run.summary.error_mm <= 2.0
+
+
+def test_quantize_detector_writes_an_int8_model_that_loads(tmp_path):
+    from pathlib import Path
+
+    from fruitservo.cli import main
+
+    sample = Path(__file__).resolve().parents[1] / "data" / "apple-bbch81-sample" / "images"
+    out = tmp_path / "tiny_int8.onnx"
+    tiny = Path(__file__).resolve().parents[1] / "data" / "yolov8_layout.onnx"
+    assert main(["quantize-detector", str(sample), "--model", str(tiny), "--out", str(out), "--max-images", "4",
+                 "--input-size", "160"]) == 0
+    detector = YoloOnnxDetector(out)
+    assert detector.layout is Layout.YOLOV8 and out.stat().st_size < tiny.stat().st_size

@@ -30,13 +30,12 @@ from fruitservo.perception.segment import CircleFit, FitParams, PinholeIntrinsic
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EdgeParams:
-    """Ray search and fusion settings; the defaults and meanings are ``[perception]``'s ``edge_*`` and
-    ``fit_agree_share``."""
+    """Ray search and fusion settings; the defaults and meanings are ``[perception]``'s ``edge_*``."""
 
     rays: int = default("edge_rays")
     search: float = default("edge_search")
     min_strength: float = default("edge_min_strength")
-    agree_share: float = default("fit_agree_share")
+    agree_share: float = default("edge_agree_share")
     trust_quality: float = default("edge_trust_quality")
     box_max_share: float = default("edge_box_max_share")
 

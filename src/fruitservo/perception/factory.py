@@ -58,7 +58,7 @@ def fit_params(params: PerceptionParams) -> FitParams:
 def edge_params(params: PerceptionParams) -> EdgeParams:
     """The edge fit's ray search settings of the configuration."""
     return EdgeParams(rays=params.edge_rays, search=params.edge_search, min_strength=params.edge_min_strength,
-                      agree_share=params.fit_agree_share, trust_quality=params.edge_trust_quality,
+                      agree_share=params.edge_agree_share, trust_quality=params.edge_trust_quality,
                       box_max_share=params.edge_box_max_share)
 
 
