@@ -64,12 +64,13 @@ def _circle_design(points: Array, _: PinholeIntrinsics | None) -> tuple[Array, A
     return np.column_stack([x, y, np.ones_like(x)]), x * x + y * y
 
 
-def _circle_residuals(theta: Array, points: Array, _: PinholeIntrinsics | None) -> tuple[Array, Array]:
-    """Distances (K x N, px) of the points from each of K circles, and the circles' (u, v, r)."""
+def _circle_residuals(theta: Array, design: Array, _: PinholeIntrinsics | None) -> tuple[Array, Array]:
+    """Distances (K x N, px) of the points (the design's first two columns) from each of K circles, and the
+    circles' (u, v, r)."""
     u, v = theta[:, 0] / 2.0, theta[:, 1] / 2.0
     with np.errstate(invalid="ignore"):
         r = np.sqrt(theta[:, 2] + u * u + v * v)
-    d = np.hypot(points[None, :, 0] - u[:, None], points[None, :, 1] - v[:, None])
+    d = np.hypot(design[None, :, 0] - u[:, None], design[None, :, 1] - v[:, None])
     return np.abs(d - r[:, None]), np.column_stack([u, v, r, r])
 
 
@@ -85,15 +86,15 @@ def _cone_design(points: Array, cam: PinholeIntrinsics | None) -> tuple[Array, A
     return _rays(points, cam), np.ones(len(points))
 
 
-def _cone_residuals(theta: Array, points: Array, cam: PinholeIntrinsics | None) -> tuple[Array, Array]:
-    """Angular distances (K x N, in px at the focal length) of the edge rays from each of K cones, and
+def _cone_residuals(theta: Array, rays: Array, cam: PinholeIntrinsics | None) -> tuple[Array, Array]:
+    """Angular distances (K x N, in px at the focal length) of the edge rays (the design) from each of K cones, and
     each cone's fruit centre (u, v) and the radius r that makes eq. 7 exact for it (r = f sin(alpha) / c_z)."""
     assert cam is not None  # the cone model is chosen only with the camera's intrinsics
     norm = np.linalg.norm(theta, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         c = theta / norm[:, None]
         alpha = np.arccos(np.where(norm > 1.0, 1.0 / norm, np.nan))
-        angle = np.arccos(np.clip(_rays(points, cam) @ c.T, -1.0, 1.0)).T
+        angle = np.arccos(np.clip(rays @ c.T, -1.0, 1.0)).T
         u = cam.f_px * c[:, 0] / c[:, 2] + cam.u0_px
         v = cam.f_px * c[:, 1] / c[:, 2] + cam.v0_px
         r = np.where(c[:, 2] > 0, cam.f_px * np.sin(alpha) / c[:, 2], np.nan)
@@ -120,7 +121,7 @@ def robust_circle(points: Array, params: FitParams, camera: PinholeIntrinsics | 
         ok = np.abs(dets) > 1e-12
         theta = np.full((len(picks), 3), np.nan)
         theta[ok] = np.linalg.solve(A[picks[ok]], b[picks[ok]][..., None])[..., 0]
-    dist, circles = residuals(theta, points, camera)
+    dist, circles = residuals(theta, A, camera)
     band = params.inlier_px + 0.01 * circles[:, 2]
     counts = np.where(np.isfinite(circles[:, 2]), (dist <= band[:, None]).sum(1), -1)
     best = int(np.argmax(counts))
@@ -128,8 +129,9 @@ def robust_circle(points: Array, params: FitParams, camera: PinholeIntrinsics | 
     if inliers.sum() < max(params.min_points, params.min_inlier_share * n):
         return None
     for _ in range(2):  # least squares on the inliers, then again on the refined circle's inliers
-        refined = np.linalg.lstsq(A[inliers], b[inliers], rcond=None)[0][None]
-        dist_r, circle = residuals(refined, points, camera)
+        A_in, b_in = A[inliers], b[inliers]
+        refined = np.linalg.solve(A_in.T @ A_in, A_in.T @ b_in)[None]  # the normal equations: 3 x 3
+        dist_r, circle = residuals(refined, A, camera)
         if not np.isfinite(circle[0, 2]):
             return None
         inliers = dist_r[0] <= params.inlier_px + 0.01 * circle[0, 2]
