@@ -31,6 +31,8 @@ def test_the_wheel_contains_licence_notice_and_the_models_licence(tmp_path):
     assert "fruitservo/perception/models/apple_yolov8n.onnx" in files
     assert "License-Expression: Apache-2.0 AND AGPL-3.0-only AND CC-BY-4.0" in metadata
     notice = (ROOT / "NOTICE").read_text()
-    assert "apple_yolov8n.onnx" in notice and "AGPL-3.0" in notice and "AppleBBCH81" in notice
+    assert "AGPL-3.0" in notice and "AppleBBCH81" in notice
+    models = [f for f in files if f.endswith(".onnx")] + [str(p.relative_to(ROOT)) for p in (ROOT / "tests").rglob("*.onnx")]
+    assert models and all(m.rsplit("/", 1)[-1] in notice for m in models), "every model file is named in NOTICE"
     assert "GNU AFFERO GENERAL PUBLIC LICENSE" in (ROOT / "LICENSES/AGPL-3.0.txt").read_text()
     assert "Apache License" in (ROOT / "LICENSE").read_text()
