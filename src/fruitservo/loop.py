@@ -7,7 +7,8 @@ the simulators (``run_trial``), a plain-Python hardware loop (``run_devices``, s
 1. every reading's stamp is offered to the safety layer, which takes it only when it is new and
    not from the future (``backends.safety.StreamWatch``); a refused reading is dropped with its
    reason and the servo does not see it;
-2. a camera image goes through perception (a simulator may hand over the observation itself);
+2. a camera image goes through perception (a simulator may hand over the observation itself); while
+   the servo moves the arm to a viewing pose the lock starts afresh each cycle;
 3. ``Servo.step`` on the loop's clock;
 4. the safety layer filters the command;
 5. the pick ends (``active`` false) once the servo has stopped and the arm is at rest.
@@ -107,6 +108,8 @@ class PickLoop:
         now, dropped = inputs.now_s, list[str]()
         if inputs.joints is not None and self._accept("joints", inputs.joints.stamp_s, now, dropped):
             self._q = np.asarray(inputs.joints.q_rad, dtype=float)
+        if self.servo.repositioning and self.perception is not None:
+            self.perception.reset()  # choose the fruit afresh, straight ahead, once the move has ended
         observation = self._observe(inputs.camera, now, dropped)
         range_m = None
         reading = inputs.range

@@ -130,3 +130,21 @@ def test_the_singular_path_engages_the_damping_and_still_picks(jaka):
     qd = np.array([x.qd_rad_s for x in tel])
     assert np.all(np.abs(qd) <= jaka.limits.qd_max_rad_s)
     assert run.summary.success and run.summary.error_mm <= 3.0
+
+
+def test_after_a_move_to_a_viewing_pose_the_fruit_is_found_again(jaka):
+    """The move sweeps the view far from the fruit (the lock loses it); at the viewing pose the chain must
+    choose the target straight ahead again rather than stay lost."""
+    from fruitservo.control.stages import Stage
+    from fruitservo.runs import pick_trial
+
+    cfg = FruitservoConfig()
+    scenario = sim_scenario("wide", jaka, cfg, 2512055177, randomize=True)  # a wide pick that starts with a joint move
+    record = pick_trial(jaka, cfg, scenario)
+    stages = [t.stage for t in record.telemetry]
+    assert stages[0] is Stage.REPOSITION
+    after = [(t, p) for t, p in zip(record.telemetry, record.fruit_cam_m) if t.stage not in (Stage.REPOSITION, None)]
+    assert len(after) >= 10, "the servo went on from the viewing pose"
+    f = cfg.camera.f_px
+    for t, p in after[:10]:  # the target itself, where the truth projects
+        assert abs(t.du_px - f * p[0] / p[2]) < 5.0 and abs(t.dv_px - f * p[1] / p[2]) < 5.0

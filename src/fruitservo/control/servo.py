@@ -181,6 +181,12 @@ class Servo:
         return self._size.sigma_m if self.cfg.depth.radius_mode == "estimate" else 0.0
 
     @property
+    def repositioning(self) -> bool:
+        """Whether a joint move to a viewing pose is under way: the view sweeps, and a lock on the fruit does
+        not survive it (the perception chain starts afresh; the viewing pose puts the fruit straight ahead)."""
+        return self._move is not None
+
+    @property
     def last_command(self) -> Array:
         """The last joint-velocity command, rad/s."""
         return self._limiter.qd_rad_s
