@@ -13,6 +13,7 @@ from fruitservo.geometry import matrix_to_rpy
 from fruitservo.loop import TrialRecord
 
 SUCCESS_ERROR_M = 0.005  # a pick counts as a success when it reached z* with a combined error under this
+SAFETY_STOP = "safety stop"  # a trial's status when the arm's safety layer latched a stop before the servo ended
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,7 +36,7 @@ class TrialSummary:
     drift_roll_rad: float
     drift_pitch_rad: float
     drift_yaw_rad: float
-    peak_joint_speed_rad_s: float
+    peak_joint_speed_rad_s: float   # of the commands the arm got (after the safety layer)
     peak_joint_accel_rad_s2: float  # from successive commands over their measured intervals, from and to rest
     peak_joint_jerk_rad_s3: float
     peak_camera_speed_m_s: float    # the camera speed the commands give
@@ -64,29 +65,37 @@ def command_rates(qd: np.ndarray, t_s: np.ndarray, period_s: float) -> tuple[flo
 def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     """The paper's Table 1 figures from a recorded trial.
 
-    Motion time runs from the first cycle to the cycle at which the servo declared its end;
-    alignment time to the first cycle in the approach stage. The final position is the fruit
-    centre in the camera frame once the arm is at rest; the error is that minus (0, 0, z*).
+    Motion time runs from the first cycle to the cycle at which the servo declared its end (or the
+    arm's safety layer latched a stop, if that came first: status ``safety stop``, with the layer's
+    reason); alignment time to the first cycle in the approach stage. The final position is the fruit
+    centre in the camera frame once the arm is at rest; the error is that minus (0, 0, z*). The peaks
+    are those of the commands the arm got.
     """
     tel = record.telemetry
     assert record.final_fruit_cam_m is not None and record.final_T_world_cam is not None, "an unfinished trial"
     t0 = tel[0].t_s
     end = next((x for x in tel if x.status is not Status.RUNNING), tel[-1])
+    status, detail = str(end.status), end.detail
+    latch = next((k for k, verdict in enumerate(record.safety) if verdict.latched), None)
+    if latch is not None and (end.status is Status.RUNNING or record.t_s[latch] < end.t_s):
+        verdict = record.safety[latch]
+        status, detail = SAFETY_STOP, "; ".join([*(str(r) for r in verdict.reasons), verdict.detail])
+        end = next((x for x in tel if x.t_s >= record.t_s[latch]), tel[-1])
     approach = next((x for x in tel if x.stage is Stage.APPROACH), None)
     motion = end.t_s - t0
     alignment = (approach.t_s - t0) if approach is not None else float("nan")
     final = record.final_fruit_cam_m * 1000.0
     error = final - np.array([0.0, 0.0, cfg.control.z_star_m * 1000.0])
     drift = matrix_to_rpy(record.T_world_cam[0][:3, :3].T @ record.final_T_world_cam[:3, :3])
-    qd = np.array([x.qd_rad_s for x in tel])
-    accel, jerk = command_rates(qd, np.array([x.t_s for x in tel]), cfg.control.period_s)
+    qd = np.array(record.commands)
+    accel, jerk = command_rates(qd, np.array(record.t_s), cfg.control.period_s)
     camera = [float(np.linalg.norm(x.v_cam_cmd_m_s)) for x in tel if np.all(np.isfinite(x.v_cam_cmd_m_s))]
     sigmas = [x.sigma_min for x in tel if np.isfinite(x.sigma_min)]
     combined = float(np.linalg.norm(error))
     last = tel[-1]
     return TrialSummary(
-        status=str(end.status), detail=end.detail,
-        success=end.status is Status.REACHED and combined <= SUCCESS_ERROR_M * 1000.0,
+        status=status, detail=detail,
+        success=status == str(Status.REACHED) and combined <= SUCCESS_ERROR_M * 1000.0,
         motion_time_s=motion, alignment_time_s=alignment, approach_time_s=motion - alignment,
         final_x_mm=float(final[0]), final_y_mm=float(final[1]), final_z_mm=float(final[2]),
         error_x_mm=float(error[0]), error_y_mm=float(error[1]), error_z_mm=float(error[2]), error_mm=combined,

@@ -264,7 +264,7 @@ class SafetyLayer:
             p = (self.arm.T_base_ee(q + share * travel) @ self.T_ee_cam)[:3, 3]
             if np.any(p < box_low) or np.any(p > box_high):
                 return Stop.WORKSPACE, (f"the camera would reach {np.round(p, 3).tolist()} m, outside "
-                                        f"{list(box_low)} - {list(box_high)} m")
+                                        f"{box_low.tolist()} - {box_high.tolist()} m")
         return None
 
     def braking_travel(self, qd: Array, hold_s: float) -> Array:
