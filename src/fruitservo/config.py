@@ -253,6 +253,8 @@ class LimitParams(_Validated):
                           "in the goal's configuration (else: blocked)")
     reposition_standoff_m: float = _p(0.25, POSITIVE, "the viewing pose sees the fruit on its optical axis this far "
                                       "away, m")
+    workspace_margin_m: float = _p(0.03, NON_NEGATIVE, "the servo's paths (rehearsed picks, joint moves) keep the camera "
+                                   "this far inside the safety layer's workspace box, m")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

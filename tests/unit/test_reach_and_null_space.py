@@ -109,3 +109,39 @@ def test_wide_picks_are_seeded_draws_in_view(jaka):
         s = point_scenario("wide", jaka, CFG, seed)
         frame = s.point_sim(jaka, CFG).sense()
         assert frame.observation is not None  # every pick starts with the fruit in view
+
+
+def _paper_pick(jaka, servo_cfg, safety_cfg):
+    from fruitservo.backends.safety import SafetyLayer
+
+    scenario = point_scenario("paper-nonsingular", jaka, CFG)
+    servo = Servo(jaka, servo_cfg)
+    return servo, run_trial(scenario.point_sim(jaka, CFG), servo, None, SafetyLayer(jaka, safety_cfg)), scenario
+
+
+def _box_around_the_start(jaka, scenario, below_m, above_m):
+    p = T_from_xyz_rpy(CFG.hand_eye.xyz_m, CFG.hand_eye.rpy_rad)
+    start = (jaka.T_base_ee(scenario.q0_rad) @ p)[:3, 3]
+    return from_dict({"safety": {"workspace_min_m": list(start - below_m), "workspace_max_m": list(start + above_m)}}, CFG)
+
+
+def test_a_path_out_of_the_workspace_box_is_declared_blocked_before_moving(jaka):
+    scenario = point_scenario("paper-nonsingular", jaka, CFG)
+    tight = _box_around_the_start(jaka, scenario, 0.05, 0.05)  # the goal is some 0.28 m from the start
+    servo, record, _ = _paper_pick(jaka, tight, tight)
+    assert servo.status is Status.BLOCKED and "workspace" in record.telemetry[-1].detail
+    assert np.array_equal(record.q_rad[-1], scenario.q0_rad)
+    assert all(verdict.ok for verdict in record.safety)  # the servo stopped itself, not the layer
+
+
+def test_a_pick_the_safety_layer_stops_is_reported_so_with_the_commands_it_sent(jaka):
+    """A box the servo does not know (a fault): the layer latches a stop and brakes; the summary says so and
+    its peaks are those of the commands the arm got, inside the acceleration limit."""
+    from fruitservo.metrics import SAFETY_STOP, summarize
+
+    scenario = point_scenario("paper-nonsingular", jaka, CFG)
+    servo, record, _ = _paper_pick(jaka, CFG, _box_around_the_start(jaka, scenario, 0.05, 0.05))
+    s = summarize(record, CFG)
+    assert servo.status is Status.RUNNING and any(v.latched for v in record.safety)
+    assert s.status == SAFETY_STOP and "workspace" in s.detail and not s.success
+    assert s.peak_joint_accel_rad_s2 <= CFG.limits.joint_accel_rad_s2 + 1e-6

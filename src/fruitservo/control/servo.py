@@ -12,7 +12,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +47,7 @@ STALL_REST_M_S = 0.005  # converge: a stalled depth ends the approach only with 
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
 PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of each matrix's largest singular value
+MOVE_SAMPLE_S = 0.02  # a planned joint move is checked against the workspace box this often along its way, s
 
 
 class Status(enum.StrEnum):
@@ -313,18 +314,20 @@ class Servo:
             for view in group:
                 if not view.reachable or view.q_goal_rad is None:
                     continue
+                move = plan_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, view.q_goal_rad, self._qd_max,
+                                       lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3)
+                if move is None or self._move_leaves_workspace(move):
+                    continue
                 failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
                 if failures < fewest:
-                    chosen, fewest = view.q_goal_rad, failures
+                    chosen, fewest = move, failures
                 if fewest == 0:
                     break
             if chosen is not None:
                 break
-        if chosen is None:
-            return None
-        self._reach = Reach(True, "", reach.q_goal_rad, reach.drift_rad)
-        return plan_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, chosen, self._qd_max, lim.joint_accel_rad_s2,
-                               lim.joint_jerk_rad_s3)
+        if chosen is not None:
+            self._reach = Reach(True, "", reach.q_goal_rad, reach.drift_rad)
+        return chosen
 
     def _viewing_poses(self, seen: ObservationCheck, q: Array, T_base_cam: Array, q_goal: Array,
                        nearby: bool) -> Iterator[Reach]:
@@ -411,7 +414,25 @@ class Servo:
             return f"the path to the goal would stop at a joint limit ({record.telemetry[-1].detail})"
         if rehearsal.status is Status.TARGET_LOST:
             return f"the path to the goal would lose the fruit from view ({record.telemetry[-1].detail})"
+        return self._leaves_workspace(T[:3, 3] for T in record.T_world_cam)  # the point engine's world is the base
+
+    def _leaves_workspace(self, cameras_m: Iterable[Array]) -> str:
+        """Where the first of these camera positions (base frame, m) comes closer than ``limits.workspace_margin_m``
+        to the edge of the safety layer's workspace box, or '' when none does: the servo's own paths stay clear
+        of the layer's stop."""
+        margin, box = self.cfg.limits.workspace_margin_m, self.cfg.safety
+        low, high = np.array(box.workspace_min_m) + margin, np.array(box.workspace_max_m) - margin
+        for p in cameras_m:
+            if np.any(p < low) or np.any(p > high):
+                return (f"the path would take the camera to ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, within "
+                        f"{margin:g} m of the workspace's edge")
         return ""
+
+    def _move_leaves_workspace(self, move: JointMove) -> str:
+        """``_leaves_workspace`` along a planned joint move, sampled every MOVE_SAMPLE_S."""
+        times = np.linspace(0.0, move.duration_s, max(2, int(np.ceil(move.duration_s / MOVE_SAMPLE_S)) + 1))
+        return self._leaves_workspace(
+            (self.arm.T_base_ee(np.asarray(move.trajectory.at_time(float(t))[0])) @ self.T_ee_cam)[:3, 3] for t in times)
 
     def _not_seen(self, t_s: float, why: str) -> tuple[Array, Telemetry]:
         """No usable observation this cycle: slow down, and after ``lost_timeout_s`` stop for good."""

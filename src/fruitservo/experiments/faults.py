@@ -140,8 +140,9 @@ class FaultyServo(Servo):
 
 
 def trial_config(cfg: FruitservoConfig, arm, q0_rad: Array, fault: str) -> FruitservoConfig:  # type: ignore[no-untyped-def]
-    """The workspace fault's small box around the camera's start, and a box out of reach for the joint-margin
-    fault (so that the joint limit, not the box, stops the hostile joint); the others keep the configured box."""
+    """The safety layer's configuration in a trial: the workspace fault's small box around the camera's start,
+    and a box out of reach for the joint-margin fault (so that the joint limit, not the box, stops the hostile
+    joint); the others keep the configured box. The servo keeps the configured box (it plans inside that)."""
     if fault == "joint margin":
         return from_dict({"safety": {"workspace_min_m": [-9.0] * 3, "workspace_max_m": [9.0] * 3}}, cfg)
     if fault != "workspace":
@@ -162,14 +163,14 @@ def run_fault_trial(engine: str, fault: str, seed: int, arm_name: str = DEFAULT_
     if engine == "point":
         point = point_scenario("wide", arm, base, seed, randomize=True)
         cfg = trial_config(base, arm, point.q0_rad, fault)
-        servo, safety = FaultyServo(arm, cfg, fault, onset, rng), SafetyLayer(arm, cfg)
+        servo, safety = FaultyServo(arm, base, fault, onset, rng), SafetyLayer(arm, cfg)  # the box is the layer's alone
         trace = _drive(point.point_sim(arm, cfg), servo, safety, None, fault, onset)
     else:
         from fruitservo.perception.factory import make_perception
 
         scenario = sim_scenario("wide", arm, base, seed, randomize=True)
         cfg = trial_config(base, arm, scenario.q0_rad, fault)
-        servo, safety = FaultyServo(arm, cfg, fault, onset, rng), SafetyLayer(arm, cfg)
+        servo, safety = FaultyServo(arm, base, fault, onset, rng), SafetyLayer(arm, cfg)  # the box is the layer's alone
         with scenario.make_sim(arm, cfg) as sim:
             if engine == "mujoco":
                 trace = _drive(sim, servo, safety, make_perception(cfg), fault, onset)
