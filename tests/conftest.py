@@ -28,6 +28,13 @@ def ur5e():
     return load_arm("ur5e")
 
 
+@pytest.fixture
+def self_occluded_q():
+    """A JAKA pose reached in a wide pick on rendered images, where its upper arm (link2) crossed the
+    camera's view: a fruit 0.3 m straight ahead of the camera is behind it, one 5 cm off to a side is not."""
+    return np.array([1.381, 2.669, 1.97, -0.905, 0.955, -0.297])
+
+
 def run_paper(arm, method="continuous", overrides=None, paper=True, **scenario_kwargs):
     """One closed-loop point-engine run of paper-nonsingular, with the paper's own method unless
     ``paper`` is False (then the defaults); returns (record, cfg)."""

@@ -140,3 +140,24 @@ def test_bad_urdfs_are_refused(tmp_path):
     shutil.copy(builtin_urdf("ur5e"), tmp_path / "u.urdf")
     with pytest.raises(ArmModelError, match="no frame"):
         load_arm(tmp_path / "u.urdf", ee_frame="nope")
+
+
+
+
+def _cam_to_base(arm, q, p_cam):
+    from fruitservo.config import FruitservoConfig
+
+    T = arm.T_base_ee(q) @ FruitservoConfig().hand_eye.T_ee_cam
+    return T[:3, 3], T[:3, :3] @ np.asarray(p_cam, dtype=float) + T[:3, 3]
+
+
+def test_the_arm_own_links_block_a_sight_line_through_them(jaka, self_occluded_q):
+    camera, hidden = _cam_to_base(jaka, self_occluded_q, [0.0, 0.0, 0.30])
+    _, clear = _cam_to_base(jaka, self_occluded_q, [-0.05, -0.05, 0.30])
+    assert jaka.sight_blocked(self_occluded_q, camera, hidden) == "link2"
+    assert jaka.sight_blocked(self_occluded_q, camera, clear) is None
+    assert jaka.sight_blocked(np.deg2rad(PAPER_START_Q_DEG), *_cam_to_base(jaka, np.deg2rad(PAPER_START_Q_DEG), [0, 0, 0.3])) is None
+
+
+def test_an_arm_without_collision_geometry_blocks_nothing(ur5e):
+    assert ur5e.sight_blocked(np.zeros(6), [0.0, 0.0, 0.0], [2.0, 2.0, 2.0]) is None  # straight through the arm

@@ -1,11 +1,14 @@
-"""Arm kinematics from a URDF through Pinocchio: forward kinematics, base-frame Jacobian, limits."""
+"""Arm kinematics from a URDF through Pinocchio: forward kinematics, base-frame Jacobian, limits, and
+whether the arm's own links (their URDF collision geometry, through Coal) block a line of sight."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -60,6 +63,13 @@ class Arm:
             q_max_rad=np.array(self._model.upperPositionLimit, dtype=float),
             qd_max_rad_s=speed,
         )
+        try:  # links without collision geometry (or meshes that cannot be found) block no sight line
+            self._geometry = pin.buildGeomFromUrdf(self._model, str(path), pin.GeometryType.COLLISION)
+        except (RuntimeError, ValueError):
+            self._geometry = pin.GeometryModel()
+        self._geometry_data = self._geometry.createData()
+        # each link's geometry lies inside a sphere of this radius about its placement (checked first: cheap)
+        self._geometry_bound_m = np.array([_bounding_radius(g.geometry) for g in self._geometry.geometryObjects])
 
     @property
     def n_joints(self) -> int:
@@ -90,6 +100,49 @@ class Arm:
         if p_ee_m is not None:
             J[:3] -= skew(T[:3, :3] @ np.asarray(p_ee_m, dtype=float)) @ J[3:]
         return T, J
+
+
+    def sight_blocked(self, q_rad: Array, from_m: Array, to_m: Array) -> str | None:
+        """The name of the first link whose collision geometry the straight line ``from_m`` -> ``to_m``
+        (base frame, m) passes through at ``q_rad``, or ``None`` when the line is clear."""
+        a, b = np.asarray(from_m, dtype=float), np.asarray(to_m, dtype=float)
+        length = float(np.linalg.norm(b - a))
+        if not self._geometry.ngeoms or not length > 0.0:
+            return None
+        pin.updateGeometryPlacements(self._model, self._data, self._geometry, self._geometry_data,
+                                     np.asarray(q_rad, dtype=float))
+        z = (b - a) / length
+        centres = np.array([m.translation for m in self._geometry_data.oMg])
+        along = np.clip((centres - a) @ z, 0.0, length)
+        near = np.linalg.norm(a + along[:, None] * z - centres, axis=1) <= self._geometry_bound_m
+        if not np.any(near):
+            return None
+        line = coal.Capsule(0.0, length)  # a capsule of no radius along its z axis: the segment itself
+        helper = np.eye(3)[int(np.argmin(np.abs(z)))]
+        x = np.cross(z, helper)
+        x /= np.linalg.norm(x)
+        pose = coal.Transform3s(np.column_stack([x, np.cross(z, x), z]), (a + b) / 2.0)
+        for k in np.flatnonzero(near):
+            obj, placement = self._geometry.geometryObjects[int(k)], self._geometry_data.oMg[int(k)]
+            result = coal.CollisionResult()
+            if coal.collide(line, pose, obj.geometry, coal.Transform3s(placement.rotation, placement.translation),
+                            coal.CollisionRequest(), result):
+                return str(self._model.frames[obj.parentFrame].name)
+        return None
+
+
+def _bounding_radius(shape: object) -> float:
+    """Radius of a sphere about a collision shape's origin that holds all of it, m (infinite for shapes
+    without a simple bound: always checked exactly)."""
+    if isinstance(shape, coal.Cylinder):
+        return float(np.hypot(shape.radius, shape.halfLength))
+    if isinstance(shape, coal.Capsule):
+        return float(shape.halfLength + shape.radius)
+    if isinstance(shape, coal.Sphere):
+        return float(shape.radius)
+    if isinstance(shape, coal.Box):
+        return float(np.linalg.norm(shape.halfSide))
+    return math.inf
 
 
 def _default_ee_frame(model: pin.Model) -> str:

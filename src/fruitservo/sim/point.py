@@ -2,7 +2,8 @@
 
 A spherical fruit in the world (slow pushes hold it off its rest place quasi-statically); the arm integrates the commanded joint velocities with one
 control period of delay (a command computed at cycle k moves the arm during cycle k + 1); the
-camera sees the sphere analytically; the laser measures the distance along its beam to the
+camera sees the sphere analytically, unless one of the arm's own links hides it (URDF collision
+geometry); the laser measures the distance along its beam to the
 sphere's surface. Randomness comes from the caller's seeded generator only.
 """
 
@@ -82,10 +83,11 @@ class PointSim:
         """Camera observation, laser range and joint angles now, with the truth."""
         cam = self.cfg.camera
         fruit = self.fruit_world_m + quasi_static_offset(self.pushes, self.t_s, self.fruit_stiffness_n_m)
-        c_cam = transform_point(invert_T(self.T_world_cam()), fruit)
+        T_world_cam = self.T_world_cam()
+        c_cam = transform_point(invert_T(T_world_cam), fruit)
         observation = None
         projected = project_sphere(c_cam, self.fruit_radius_m, cam.f_px, cam.u0_px, cam.v0_px)
-        if projected is not None:
+        if projected is not None and not self._behind_the_arm(T_world_cam[:3, 3], fruit):
             u, v, r = projected
             u += self.noise.pixel_sigma_px * self.rng.standard_normal()
             v += self.noise.pixel_sigma_px * self.rng.standard_normal()
@@ -93,6 +95,13 @@ class PointSim:
             if 0.0 <= u < cam.width_px and 0.0 <= v < cam.height_px and r > 0.0:
                 observation = FruitObservation(u, v, r)
         return SensorFrame(self.t_s, observation, self._laser(c_cam), self.q.copy(), c_cam)
+
+    def _behind_the_arm(self, camera_m: Array, fruit_m: Array) -> bool:
+        """Whether one of the arm's own links hides the fruit: it crosses the sight line from the camera to
+        the fruit's near surface (a fruit partly hidden still counts as seen)."""
+        sight = fruit_m - camera_m
+        near = fruit_m - self.fruit_radius_m * sight / max(float(np.linalg.norm(sight)), 1e-9)
+        return self.arm.sight_blocked(self.q, camera_m, near) is not None
 
     def _laser(self, c_cam: Array) -> float | None:
         distance = laser_range_to_sphere(c_cam, self.fruit_radius_m, self.cfg.depth.laser_offset_m)

@@ -105,9 +105,12 @@ def _pick(name: str, valid: tuple[str, ...], arm: Arm, cfg: FruitservoConfig, rn
             T_world_cam = T_world_cam_at(arm, cfg, q0)
             for _ in range(20):
                 fruit_cam, radius, draws = _wide_fruit(cfg, rng)
-                if transform_point(T_world_cam, fruit_cam)[2] >= WIDE_MIN_FRUIT_HEIGHT_M + radius:
+                fruit = transform_point(T_world_cam, fruit_cam)
+                near = transform_point(T_world_cam, fruit_cam * (1.0 - radius / float(np.linalg.norm(fruit_cam))))
+                if (fruit[2] >= WIDE_MIN_FRUIT_HEIGHT_M + radius
+                        and arm.sight_blocked(q0, T_world_cam[:3, 3], near) is None):  # not behind the arm itself
                     return q0, fruit_cam, radius, draws | {f"q0_{k + 1}_rad": float(x) for k, x in enumerate(q0)}
-        raise RuntimeError("no wide pick with the fruit above the ground in 1,000 start poses")
+        raise RuntimeError("no wide pick with the fruit above the ground and in view in 1,000 start poses")
     q0, fruit_cam = _start(name, valid, arm, cfg)
     return (q0, *_draw_fruit(cfg, fruit_cam, rng, randomize))
 
