@@ -178,7 +178,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             print("median error by true radius: " + ", ".join(f"{k} {v:.2f}" for k, v in r["median_error_by_radius_mm"].items()))
     if "radius_error_mm" in s:
         r = s["radius_error_mm"]
-        print(f"fruit radius error (R-hat - true): mean {r['mean']:+.2f} mm, median |.| {r['median_abs']:.2f}, max |.| {r['max_abs']:.2f}")
+        print(f"fruit radius error (R-hat - true) over the {r['picks']} reached picks: mean {r['mean']:+.2f} mm, "
+              f"median |.| {r['median_abs']:.2f}, max |.| {r['max_abs']:.2f}")
     print(f"{s['trials_run_now']} trials run now in {s['wall_time_s']:.1f} s ({s['workers']} workers); table {result.table_path}")
     return 0
 

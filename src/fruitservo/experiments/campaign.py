@@ -389,9 +389,11 @@ def summarize_table(rows: list[dict]) -> dict:
                        "variance": float(e.var()), "p95": float(np.percentile(e, 95))}
     out["share_under_4mm"] = float(np.mean(e < 4.0))
     out |= _reachable_summary(rows)
-    if "fruit_radius_m" in rows[0]:
-        radius_error = column("radius_est_mm") - column("fruit_radius_m") * 1000.0
-        out["radius_error_mm"] = {"mean": float(radius_error.mean()), "median_abs": float(np.median(np.abs(radius_error))),
+    reached = [r for r in rows if r["status"] == "reached"]
+    if "fruit_radius_m" in rows[0] and reached:  # a pick that never got close has only the prior to show
+        radius_error = np.array([float(r["radius_est_mm"]) - float(r["fruit_radius_m"]) * 1000.0 for r in reached])
+        out["radius_error_mm"] = {"picks": len(reached), "mean": float(radius_error.mean()),
+                                  "median_abs": float(np.median(np.abs(radius_error))),
                                   "max_abs": float(np.abs(radius_error).max())}
     if "peak_joint_jerk_rad_s3" in rows[0]:
         out["peaks"] = {k: float(column(k).max()) for k in ("peak_joint_speed_rad_s", "peak_joint_accel_rad_s2",
