@@ -101,7 +101,6 @@ class Arm:
             J[:3] -= skew(T[:3, :3] @ np.asarray(p_ee_m, dtype=float)) @ J[3:]
         return T, J
 
-
     def sight_blocked(self, q_rad: Array, from_m: Array, to_m: Array) -> str | None:
         """The name of the first link whose collision geometry the straight line ``from_m`` -> ``to_m``
         (base frame, m) passes through at ``q_rad``, or ``None`` when the line is clear."""
