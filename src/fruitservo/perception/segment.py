@@ -130,7 +130,10 @@ def robust_circle(points: Array, params: FitParams, camera: PinholeIntrinsics | 
         return None
     for _ in range(2):  # least squares on the inliers, then again on the refined circle's inliers
         A_in, b_in = A[inliers], b[inliers]
-        refined = np.linalg.solve(A_in.T @ A_in, A_in.T @ b_in)[None]  # the normal equations: 3 x 3
+        try:
+            refined = np.linalg.solve(A_in.T @ A_in, A_in.T @ b_in)[None]  # the normal equations: 3 x 3
+        except np.linalg.LinAlgError:  # inliers on one line (or one point): no circle
+            return None
         dist_r, circle = residuals(refined, A, camera)
         if not np.isfinite(circle[0, 2]):
             return None
