@@ -412,12 +412,11 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
 
 def cmd_quantize_detector(args: argparse.Namespace) -> int:
     """An int8 copy of a YOLO detector, calibrated on a folder of training images."""
-    from fruitservo.config import BUILTIN_MODELS
     from fruitservo.perception.evaluate import IMAGE_SUFFIXES
-    from fruitservo.perception.factory import builtin_model_path
+    from fruitservo.perception.factory import model_path
     from fruitservo.perception.quantize import quantize_detector
 
-    model = builtin_model_path(args.model) if args.model in BUILTIN_MODELS else Path(args.model)
+    model = model_path(args.model)
     if not model.is_file():
         raise ConfigError("--model", args.model, "builtin, or the path of an existing ONNX file")
     images = sorted(p for p in Path(args.images).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)[: args.max_images] \

@@ -371,8 +371,8 @@ class PerceptionParams(_Validated):
     edge_min_strength: float = _p(0.3, FRACTION, "edge fit: a ray's edge weaker than this share of the median is "
                                   "dropped")
     edge_agree_share: float = _p(0.15, POSITIVE, "edge fit: kept only if each side of its outline is within this share "
-                                "of the box's half side of the box's (beyond it where the box is cut by the image "
-                                "border); else the box")
+                                "of the box's longer half side of the same side of the box (or beyond a side the "
+                                "image border cuts); else the box")
     edge_trust_quality: float = _p(0.9, FRACTION, "edge fit: a fit of this quality or more (edges all round) is kept "
                                    "whatever its box says")
     edge_box_max_share: float = _p(0.5, FRACTION, "edge fit: where fit and box disagree, the box stands while its "

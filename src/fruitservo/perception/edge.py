@@ -53,8 +53,7 @@ def edge_points(rgb: Array, box: Box, edge: EdgeParams, border_px: float) -> Arr
     u_b, v_b = box.centre_px
     h, w = rgb.shape[:2]
     # a box cut by the image border keeps the fruit's diameter in its longest side at best
-    r_b = (max(box.x1 - box.x0, box.y1 - box.y0) / 2.0 if any(cut_sides(box, (h, w)))
-           else ((box.x1 - box.x0) + (box.y1 - box.y0)) / 4.0)
+    r_b = max(box.x1 - box.x0, box.y1 - box.y0) / 2.0 if any(cut_sides(box, (h, w))) else box_circle(box).r_px
     reach = (1.0 + edge.search) * r_b + 2.0
     x0, y0 = max(0, int(u_b - reach)), max(0, int(v_b - reach))
     x1, y1 = min(w, int(np.ceil(u_b + reach)) + 1), min(h, int(np.ceil(v_b + reach)) + 1)
@@ -120,9 +119,9 @@ def outline_box(fit: CircleFit, camera: PinholeIntrinsics | None) -> tuple[float
 def agrees_with_box(fit: CircleFit, box: Box, agree_share: float, image_hw: tuple[int, int],
                     camera: PinholeIntrinsics | None = None, trust_quality: float = 1.0) -> bool:
     """Whether a fit can be taken over the box that proposed it: each side of its outline within
-    ``agree_share`` of the box's half side of the box's side, and beyond it where the box is cut by the image
-    border; or a fit of ``trust_quality`` or more (edges all round the outline), whatever the box says. A fit
-    pulled onto a neighbour, a leaf edge or the blush disagrees."""
+    ``agree_share`` x (the box's longer half side) of the same side of the box, or anywhere beyond a side the
+    image border cuts; or a fit of ``trust_quality`` or more (edges all round the outline), whatever the box
+    says. A fit pulled onto a neighbour, a leaf edge or the blush disagrees."""
     if fit.quality >= trust_quality:
         return True
     tol = agree_share * max(box.x1 - box.x0, box.y1 - box.y0) / 2.0

@@ -15,8 +15,9 @@ import numpy as np
 
 from fruitservo.geometry import Array
 from fruitservo.perception.detect import Box, Detector
-from fruitservo.perception.train import photo_id
+from fruitservo.perception.edge import box_circle
 from fruitservo.perception.pipeline import BoxFit
+from fruitservo.perception.train import photo_id
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 
@@ -141,7 +142,7 @@ def shift_hue(rgb: Array, degrees: float) -> Array:
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
 
 
-def _median(values: list[float], q: float = 50) -> float:
+def _percentile(values: list[float], q: float = 50) -> float:
     return float(np.percentile(values, q, method="nearest")) if values else float("nan")  # no interpolation: inf stays inf
 
 
@@ -185,9 +186,9 @@ def evaluate(
                 continue
             x1, y1, x2, y2 = truth[m]
             u, v, r = (x1 + x2) / 2, (y1 + y2) / 2, ((x2 - x1) + (y2 - y1)) / 4.0
-            bu, bv = det.centre_px
-            box_centre.append(float(np.hypot(bu - u, bv - v)))
-            box_radius.append(float(abs(((det.x1 - det.x0) + (det.y1 - det.y0)) / 4.0 - r) / r * 100.0))
+            own = box_circle(det)
+            box_centre.append(float(np.hypot(own.u_px - u, own.v_px - v)))
+            box_radius.append(float(abs(own.r_px - r) / r * 100.0))
             s0 = time.perf_counter()
             circle = fit(rgb, det)
             fit_s += time.perf_counter() - s0
@@ -212,9 +213,9 @@ def evaluate(
         precision=n_tp / max(int(at_op.sum()), 1), recall=n_tp / max(n_truth, 1),
         map50=aps[0], map50_95=float(np.mean(aps)), fit=fit_name, matched=len(centre_err), fit_failures=failures,
         fit_failure_rate=failures / max(len(centre_err), 1),
-        centre_error_median_px=_median(centre_err), centre_error_p90_px=_median(centre_err, 90),
-        radius_error_median_pct=_median(radius_err), radius_error_p90_pct=_median(radius_err, 90),
-        box_centre_error_median_px=_median(box_centre), box_radius_error_median_pct=_median(box_radius),
+        centre_error_median_px=_percentile(centre_err), centre_error_p90_px=_percentile(centre_err, 90),
+        radius_error_median_pct=_percentile(radius_err), radius_error_p90_pct=_percentile(radius_err, 90),
+        box_centre_error_median_px=_percentile(box_centre), box_radius_error_median_pct=_percentile(box_radius),
         detect_ms=ms(t_detect), fit_ms=ms(t_fit), total_ms=ms(np.array(t_detect) + np.array(t_fit)),
-        photos=[PhotoRow(pid, row[0], row[1], row[2], row[3], _median(row[4])) for pid, row in sorted(per_photo.items())],
+        photos=[PhotoRow(pid, row[0], row[1], row[2], row[3], _percentile(row[4])) for pid, row in sorted(per_photo.items())],
     )

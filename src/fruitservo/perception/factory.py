@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 from importlib import resources
 from pathlib import Path
-
-import dataclasses
 
 from fruitservo.config import BUILTIN_MODELS, FruitservoConfig, PerceptionParams
 from fruitservo.perception.detect import CascadeDetector, ColorDetector, Detector, HsvThresholds
@@ -14,9 +13,15 @@ from fruitservo.perception.pipeline import BoxFit, CropTracking, FruitPerception
 from fruitservo.perception.segment import FitParams, PinholeIntrinsics
 from fruitservo.perception.track import FruitLock, LockParams
 
+
 def builtin_model_path(name: str = "builtin") -> Path:
     """The apple detector shipped with the package: ``builtin`` (float) or ``builtin-int8``."""
     return Path(str(resources.files("fruitservo.perception") / "models" / BUILTIN_MODELS[name]))
+
+
+def model_path(model: str) -> Path:
+    """The ONNX file a ``perception.model`` value names: a shipped model's, or the path itself."""
+    return builtin_model_path(model) if model in BUILTIN_MODELS else Path(model)
 
 
 def thresholds(params: PerceptionParams) -> HsvThresholds:
@@ -30,8 +35,7 @@ def make_detector(params: PerceptionParams) -> Detector:
         return ColorDetector(thresholds(params))
     from fruitservo.perception.yolo import YoloOnnxDetector
 
-    model = builtin_model_path(params.model) if params.model in BUILTIN_MODELS else Path(params.model)
-    yolo = YoloOnnxDetector(model, score_threshold=params.score_threshold, iou_threshold=params.iou_threshold,
+    yolo = YoloOnnxDetector(model_path(params.model), score_threshold=params.score_threshold, iou_threshold=params.iou_threshold,
                             class_id=None if params.class_id < 0 else params.class_id, device=params.device,
                             input_size=params.yolo_input_px or None)
     return CascadeDetector(yolo, ColorDetector(thresholds(params))) if params.color_fallback else yolo
