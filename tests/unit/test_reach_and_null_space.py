@@ -120,8 +120,7 @@ def _paper_pick(jaka, servo_cfg, safety_cfg):
 
 
 def _box_around_the_start(jaka, scenario, below_m, above_m):
-    p = T_from_xyz_rpy(CFG.hand_eye.xyz_m, CFG.hand_eye.rpy_rad)
-    start = (jaka.T_base_ee(scenario.q0_rad) @ p)[:3, 3]
+    start = (jaka.T_base_ee(scenario.q0_rad) @ T_EE_CAM)[:3, 3]
     return from_dict({"safety": {"workspace_min_m": list(start - below_m), "workspace_max_m": list(start + above_m)}}, CFG)
 
 
