@@ -69,7 +69,8 @@ def test_dls_is_bounded_everywhere_including_singularities(q, twist):
         sol = dls_joint_velocity(ARM.jacobian_base(qq), np.r_[twist[:3], 0, 0, 0], 0.25, 0.30, 1000.0)
         assert np.all(np.isfinite(sol.qd_rad_s))
         # |qdot| <= |x| / (2 lambda) inside the damped region, |x| / sigma outside it
-        bound = np.linalg.norm(np.r_[twist[:3]]) * 1000 / max(2 * sol.lam, sol.sigma_min) if sol.lam else math.inf
+        # (math.hypot: np.linalg.norm squares first and underflows to 0 for a twist of 1e-163)
+        bound = math.hypot(*twist[:3]) * 1000 / max(2 * sol.lam, sol.sigma_min) if sol.lam else math.inf
         assert np.linalg.norm(sol.qd_rad_s) <= bound * (1 + 1e-9)
 
 
