@@ -156,6 +156,9 @@ class ControlParams(_Validated):
     lateral_tolerance_m: float = _p(0.0003, POSITIVE, "converge: stop only once the lateral error is under this, m")
     settle_cycles: int = _p(2, Range(1, 100), "the depth must be within stop_tolerance_m this many cycles in a row "
                             "(one noisy laser reading must not end the approach)")
+    stop_sigmas: float = _p(1.0, NON_NEGATIVE, "the stop band about z_c* is at least this many standard deviations of "
+                            "the filtered laser depth wide (a band under the sensor's own noise is met only by chance, "
+                            "and the approach hunts for it), -")
 
     def _check_relations(self) -> None:
         if self.method not in METHODS:
@@ -522,7 +525,7 @@ def perception_default(name: str) -> Any:
 # gains to the end and the stop rule on depth alone. The defaults add the online radius estimate
 # and the converging lateral finish.
 PAPER_METHOD = {"depth": {"radius_mode": "fixed", "process_sigma_m_s": 0.02},
-                "control": {"lateral_finish": "paper", "settle_cycles": 1},
+                "control": {"lateral_finish": "paper", "settle_cycles": 1, "stop_sigmas": 0.0},
                 "null_space": {"enabled": False}, "limits": {"reach_check": False}}
 
 

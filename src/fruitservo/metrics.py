@@ -39,7 +39,7 @@ class TrialSummary:
     peak_joint_speed_rad_s: float   # of the commands the arm got (after the safety layer)
     peak_joint_accel_rad_s2: float  # from successive commands over their measured intervals, from and to rest
     peak_joint_jerk_rad_s3: float
-    peak_camera_speed_m_s: float    # the camera speed the commands give
+    peak_camera_speed_m_s: float    # the camera's true speed, from its positions cycle to cycle
     min_sigma: float
     cycles: int
     radius_est_mm: float    # the fruit's radius the servo ended with (R-hat, or r_a when fixed)
@@ -62,6 +62,14 @@ def command_rates(qd: np.ndarray, t_s: np.ndarray, period_s: float) -> tuple[flo
     return float(np.max(np.abs(accel))), float(np.max(np.abs(jerk))) if len(jerk) else 0.0
 
 
+def camera_speeds(record: TrialRecord) -> np.ndarray:
+    """The camera's true speed over each interval between recorded cycles, m/s (joint moves included)."""
+    if len(record.T_world_cam) < 2:
+        return np.zeros(0)
+    p = np.array([T[:3, 3] for T in record.T_world_cam])
+    return np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(np.array(record.t_s))
+
+
 def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     """The paper's Table 1 figures from a recorded trial.
 
@@ -69,7 +77,7 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     arm's safety layer latched a stop, if that came first: status ``safety stop``, with the layer's
     reason); alignment time to the first cycle in the approach stage. The final position is the fruit
     centre in the camera frame once the arm is at rest; the error is that minus (0, 0, z*). The peaks
-    are those of the commands the arm got.
+    are those of the commands the arm got, and the camera's true speed.
     """
     tel = record.telemetry
     assert record.final_fruit_cam_m is not None and record.final_T_world_cam is not None, "an unfinished trial"
@@ -89,7 +97,7 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     drift = matrix_to_rpy(record.T_world_cam[0][:3, :3].T @ record.final_T_world_cam[:3, :3])
     qd = np.array(record.commands)
     accel, jerk = command_rates(qd, np.array(record.t_s), cfg.control.period_s)
-    camera = [float(np.linalg.norm(x.v_cam_cmd_m_s)) for x in tel if np.all(np.isfinite(x.v_cam_cmd_m_s))]
+    camera = camera_speeds(record)
     sigmas = [x.sigma_min for x in tel if np.isfinite(x.sigma_min)]
     combined = float(np.linalg.norm(error))
     last = tel[-1]
@@ -101,6 +109,6 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
         error_x_mm=float(error[0]), error_y_mm=float(error[1]), error_z_mm=float(error[2]), error_mm=combined,
         drift_roll_rad=float(drift[0]), drift_pitch_rad=float(drift[1]), drift_yaw_rad=float(drift[2]),
         peak_joint_speed_rad_s=float(np.max(np.abs(qd))), peak_joint_accel_rad_s2=accel, peak_joint_jerk_rad_s3=jerk,
-        peak_camera_speed_m_s=max(camera, default=0.0), min_sigma=float(min(sigmas)) if sigmas else float("nan"),
+        peak_camera_speed_m_s=float(camera.max(initial=0.0)), min_sigma=float(min(sigmas)) if sigmas else float("nan"),
         cycles=len(tel), radius_est_mm=last.radius_m * 1000.0, radius_sigma_mm=last.radius_sigma_m * 1000.0,
     )

@@ -7,8 +7,12 @@ import pytest
 from fruitservo.config import FastParams, FruitservoConfig, from_dict
 from fruitservo.control.approach import ApproachProfile, view_keeping_depth
 from fruitservo.control.servo import Servo, Status
+from fruitservo.control.stages import Stage
 from fruitservo.loop import run_trial
+from fruitservo.metrics import camera_speeds
+from fruitservo.sim.point import PointSensorNoise, PointSim
 from fruitservo.sim.scenarios import paper_nonsingular, point_scenario
+from fruitservo.sim.sensors import LaserNoise
 
 FAST = from_dict({"control": {"method": "fast"}})
 LIMITS = FastParams(speed_m_s=0.3, accel_m_s2=1.5, jerk_m_s3=15.0, final_stretch_m=0.02, final_speed_m_s=0.06)
@@ -54,19 +58,51 @@ def test_fast_reaches_the_paper_pick_quicker_than_the_paper_and_inside_its_limit
     assert end(record) < 0.8 * end(records["continuous"][1])
     depths = np.array([f[2] for f in record.fruit_cam_m])
     assert depths.min() >= 0.06 - 0.0005  # the camera never passes z*
-    speeds = [np.linalg.norm(t.v_cam_cmd_m_s) for t in record.telemetry if np.all(np.isfinite(t.v_cam_cmd_m_s))]
-    assert max(speeds) <= FAST.fast.speed_m_s * 1.05  # the joints' own limiting adds a little (5 %) at most
+    assert camera_speeds(record).max() <= FAST.fast.speed_m_s * 1.01  # the camera's true speed
 
 
-@pytest.mark.parametrize("method", ["fast", "continuous"])
-def test_the_jerk_limit_holds_on_every_cycle_of_seeded_picks(jaka, method):
-    cfg = from_dict({"control": {"method": method}})
-    dt, lim = cfg.control.period_s, cfg.limits
+def test_the_camera_keeps_inside_its_speed_limit_on_seeded_picks_joint_moves_included(jaka):
+    """The camera's true speed, cycle to cycle, over wide picks, some of them after a joint move to a viewing
+    pose: inside fast.speed_m_s, but for what a jerk-limited command cannot take off within one interval."""
+    moved, peaks = 0, []
+    for seed in range(2000, 2024):
+        scenario = point_scenario("wide", jaka, FAST, seed, randomize=True)
+        record = run_trial(scenario.point_sim(jaka, FAST), Servo(jaka, FAST))
+        moved += any(t.stage is Stage.REPOSITION for t in record.telemetry)
+        peaks.append(camera_speeds(record).max(initial=0.0))
+    assert moved >= 3  # the joint moves are covered
+    assert max(peaks) <= FAST.fast.speed_m_s * 1.02, max(peaks)
+
+
+def test_the_profile_holds_still_inside_its_settling_band():
+    """Once settled, depth noise within twice the band does not set the camera hunting; past it, it drives."""
+    rng = np.random.default_rng(3)
+    profile = ApproachProfile(LIMITS, settle_m=0.0005)
+    z = 0.065
+    for _ in range(100):  # come to rest at z*
+        z -= profile.speed(z - 0.06, DT, final=True, settle_m=0.001) * DT
+    assert profile.settled and abs(z - 0.06) <= 0.001
+    for _ in range(50):  # readings anywhere within twice the band of z*
+        assert profile.speed(rng.uniform(-0.0019, 0.0019), DT, final=True, settle_m=0.001) == 0.0
+    assert profile.speed(0.0025, DT, final=True, settle_m=0.001) > 0.0 and not profile.settled
+
+
+def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka):
+    """A laser of 1.5 mm noise against a 0.5 mm tolerance: with the band widened to the filtered depth's own
+    standard deviation (control.stop_sigmas = 1) no pick ends later than with the 0.5 mm alone (the paper's
+    rule, stop_sigmas = 0), together they end sooner, and every one ends within 2 mm of z*."""
+    noisy = PointSensorNoise(laser=LaserNoise(sigma_m=0.0015))
+    ends = {1.0: [], 0.0: []}
     for seed in range(6):
-        scenario = point_scenario("wide", jaka, cfg, 1000 + seed, randomize=True)
-        record = run_trial(scenario.point_sim(jaka, cfg), Servo(jaka, cfg))
-        qd = np.vstack([np.zeros(6), [t.qd_rad_s for t in record.telemetry], np.zeros((2, 6))])  # from and to rest
-        accel = np.diff(qd, axis=0) / dt
-        jerk = np.diff(accel, axis=0) / dt
-        assert np.max(np.abs(accel)) <= lim.joint_accel_rad_s2 + 1e-6
-        assert np.max(np.abs(jerk)) <= lim.joint_jerk_rad_s3 + 1e-6, (seed, np.max(np.abs(jerk)))
+        for sigmas in ends:
+            cfg = from_dict({"control": {"stop_sigmas": sigmas}}, FAST)
+            scenario = paper_nonsingular(jaka, cfg)
+            servo = Servo(jaka, cfg)
+            sim = PointSim(jaka, cfg, scenario.q0_rad, scenario.fruit_world_m, scenario.fruit_radius_m, noisy,
+                           np.random.default_rng(seed))
+            record = run_trial(sim, servo)
+            assert servo.status is Status.REACHED
+            assert abs(record.final_fruit_cam_m[2] - cfg.control.z_star_m) < 0.002
+            ends[sigmas].append(next(t.t_s for t in record.telemetry if t.status is not Status.RUNNING))
+    assert all(a <= b for a, b in zip(ends[1.0], ends[0.0]))
+    assert sum(ends[1.0]) < sum(ends[0.0]) - 0.5

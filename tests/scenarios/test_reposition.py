@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fruitservo.config import FruitservoConfig, from_dict
-from fruitservo.control.reposition import plan_joint_move
+from fruitservo.control.reposition import paced_joint_move, plan_joint_move
 from fruitservo.control.servo import Servo, Status
 from fruitservo.control.stages import Stage
 from fruitservo.geometry import T_from_xyz_rpy, transform_point
@@ -85,3 +85,23 @@ def test_the_viewing_pose_looks_along_the_line_of_sight(jaka):
     assert np.allclose(seen_far[:2], 0.0, atol=5e-4) and seen_far[2] > 0.2
     lim = jaka.limits
     assert np.all(view.q_goal_rad >= lim.q_min_rad + 0.15 - 1e-9) and np.all(view.q_goal_rad <= lim.q_max_rad - 0.15 + 1e-9)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_paced_move_keeps_the_camera_under_its_limit_on_the_same_path(jaka, seed):
+    """A joint move across the workspace swings the camera faster than it may go; paced to 0.3 m/s it is
+    slower, ends at the same target, and passes the same joint angles (a time-scaled copy)."""
+    rng = np.random.default_rng(seed)
+    q0 = np.deg2rad(PAPER_START_Q_DEG)
+    target = q0 + rng.uniform(-1.2, 1.2, 6)
+    qd_max, accel, jerk = jaka.limits.qd_max_rad_s, 6.0, 150.0
+    speed = lambda q, qd: float(np.linalg.norm(jaka.kinematics(q, T_EE_CAM[:3, 3])[1][:3] @ qd))  # noqa: E731
+    fast = plan_joint_move(q0, np.zeros(6), np.zeros(6), target, qd_max, accel, jerk)
+    assert max(speed(q, qd) for q, qd in fast.samples(0.01)) > 0.36  # 20 % over at least
+    paced = paced_joint_move(q0, np.zeros(6), np.zeros(6), target, qd_max, accel, jerk, speed, 0.3, 0.02)
+    assert paced is not None and paced.duration_s > fast.duration_s
+    assert max(speed(q, qd) for q, qd in paced.samples(0.005)) <= 0.3 * 1.01  # finer than it was checked at
+    assert np.allclose(paced.trajectory.at_time(paced.duration_s)[0], target, atol=1e-9)
+    k = fast.duration_s / paced.duration_s
+    for t in np.linspace(0.0, paced.duration_s, 7):
+        assert np.allclose(paced.trajectory.at_time(t)[0], fast.trajectory.at_time(k * t)[0], atol=1e-6)

@@ -59,3 +59,14 @@ def test_the_direction_of_a_speed_limited_command_is_kept():
         qd = limiter.step(wanted, DT)
     assert np.max(np.abs(qd) / QD_MAX) == pytest.approx(1.0)
     assert np.allclose(qd / np.linalg.norm(qd), wanted / np.linalg.norm(wanted), atol=1e-9)
+
+
+def test_retake_steps_again_from_where_the_last_step_started():
+    limiter, fresh = JointLimiter(QD_MAX, ACCEL, JERK), JointLimiter(QD_MAX, ACCEL, JERK)
+    for _ in range(5):
+        limiter.step(np.full(6, 2.0), DT)
+        fresh.step(np.full(6, 2.0), DT)
+    limiter.step(np.full(6, 2.0), DT)
+    again = limiter.retake(np.full(6, -1.0), DT)
+    assert np.array_equal(again, fresh.step(np.full(6, -1.0), DT))
+    assert np.array_equal(limiter.state.qdd_rad_s2, fresh.state.qdd_rad_s2)

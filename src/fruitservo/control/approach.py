@@ -27,6 +27,8 @@ from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError
 
 from fruitservo.config import FastParams
 
+SETTLED_RESUME = 2.0  # once settled, the profile drives again only past this many times the settling band
+
 
 def view_keeping_depth(du_px: float, dv_px: float, z_m: float, half_width_px: float, half_height_px: float,
                        margin_px: float) -> float:
@@ -55,17 +57,22 @@ class ApproachProfile:
     def reset(self) -> None:
         """At rest."""
         self.v_m_s, self.a_m_s2 = 0.0, 0.0
+        self.settled = False  # inside the settling band, and not since out of SETTLED_RESUME times it
 
-    def speed(self, remaining_m: float, dt_s: float, final: bool, joint_share: float = 0.0) -> float:
+    def speed(self, remaining_m: float, dt_s: float, final: bool, joint_share: float = 0.0,
+              settle_m: float | None = None) -> float:
         """Approach speed v_z for the cycle, ``dt_s`` on along the profile from ``remaining_m`` = z - z_target.
 
         ``final``: the target is the goal depth z*, and the last ``final_stretch_m`` is taken slowly;
         otherwise (a depth to wait at) the profile goes straight to rest there. ``joint_share``: the
         largest share of a joint's speed (and acceleration) limit that 1 m/s (1 m/s^2) of approach
-        takes in the present pose; the profile's limits are cut to what the joints can follow.
+        takes in the present pose; the profile's limits are cut to what the joints can follow. ``settle_m``:
+        this cycle's settling band, where wider than the one the profile was made with.
         """
         lim, inp = self.limits, self._input
-        if abs(remaining_m) <= self.settle_m:
+        band = max(self.settle_m, settle_m or 0.0)
+        self.settled = abs(remaining_m) <= (SETTLED_RESUME if self.settled else 1.0) * band
+        if self.settled:
             return self.brake(dt_s)
         speed, accel = lim.speed_m_s, lim.accel_m_s2
         if joint_share > 0.0:

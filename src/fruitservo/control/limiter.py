@@ -59,6 +59,12 @@ class JointLimiter:
     def reset(self) -> None:
         """At rest."""
         self.state = CommandState.steady(np.zeros(self.qd_max.size))
+        self._before = self.state
+
+    def retake(self, qd_wanted_rad_s: Array, dt_s: float) -> Array:
+        """``step`` again from where the last step started, towards another wanted velocity, rad/s."""
+        self.state = self._before
+        return self.step(qd_wanted_rad_s, dt_s)
 
     def step(self, qd_wanted_rad_s: Array, dt_s: float) -> Array:
         """The command ``dt_s`` on, on the way to ``qd_wanted_rad_s`` (scaled inside the speed limits), rad/s."""
@@ -88,6 +94,7 @@ class JointLimiter:
         return np.asarray(position)
 
     def _advance(self, target: Array, dt_s: float) -> Array:
+        self._before = self.state
         trajectory = self._profile(target)
         if trajectory is None:  # refused input (not expected from checked values): the acceleration limit alone
             qd = limit_joint_velocity(target, self.state.qd_rad_s, self.qd_max, self.accel_rad_s2, dt_s)

@@ -16,12 +16,17 @@ servo that takes over from there does not mind.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
 from fruitservo.geometry import Array
+
+PACING_TRIES = 4  # a move is slowed at most this many times to bring the camera's speed inside its limit
+PACING_MARGIN = 0.98  # each slowing aims this far under the limit (the peak between samples)
+
 
 @dataclass(slots=True)
 class JointMove:
@@ -33,6 +38,12 @@ class JointMove:
     @property
     def duration_s(self) -> float:
         return float(self.trajectory.duration)
+
+    def samples(self, step_s: float) -> Iterator[tuple[Array, Array]]:
+        """Joint angles (rad) and speeds (rad/s) along the move, every ``step_s`` from its start to its end."""
+        for t in np.linspace(0.0, self.duration_s, max(2, int(np.ceil(self.duration_s / step_s)) + 1)):
+            position, velocity, _ = self.trajectory.at_time(float(t))
+            yield np.asarray(position), np.asarray(velocity)
 
     @property
     def done(self) -> bool:
@@ -71,3 +82,26 @@ def plan_joint_move(q_rad: Array, qd_rad_s: Array, qdd_rad_s2: Array, q_target_r
     except RuckigError:  # input Ruckig refuses (a limit of zero, a non-finite value)
         return None
     return JointMove(trajectory)
+
+
+def paced_joint_move(q_rad: Array, qd_rad_s: Array, qdd_rad_s2: Array, q_target_rad: Array, qd_max_rad_s: Array,
+                     accel_rad_s2: float, jerk_rad_s3: float, camera_speed: Callable[[Array, Array], float],
+                     limit_m_s: float, step_s: float, straight: bool = False) -> JointMove | None:
+    """``plan_joint_move``, slowed until the camera's speed along it (``camera_speed(q, qd)``, m/s, sampled every
+    ``step_s``) stays inside ``limit_m_s``; None if Ruckig finds no move, or none slow enough in PACING_TRIES.
+
+    A joint move's limits say nothing of the camera's speed, which a long lever turns into metres a second.
+    Scaling the speed, acceleration and jerk limits by k, k^2 and k^3 slows a move from rest k times along
+    the same path (the time-optimal profile scales exactly), so k = limit / peak brings the peak inside.
+    """
+    scale = 1.0
+    for _ in range(PACING_TRIES):
+        move = plan_joint_move(q_rad, qd_rad_s, qdd_rad_s2, q_target_rad, scale * qd_max_rad_s, scale ** 2 * accel_rad_s2,
+                               scale ** 3 * jerk_rad_s3, straight)
+        if move is None:
+            return None
+        peak = max(camera_speed(q, qd) for q, qd in move.samples(step_s))
+        if peak <= limit_m_s:
+            return move
+        scale *= PACING_MARGIN * limit_m_s / peak
+    return None

@@ -20,13 +20,15 @@ import numpy as np
 from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.control.approach import ApproachProfile, view_keeping_depth
 from fruitservo.control.dls import dls_joint_velocity
-from fruitservo.control.ibvs import filtered_derivative, finishing_gain, image_error, pd_camera_velocity, retreat_speed
+from fruitservo.control.ibvs import (
+    filtered_derivative, finishing_gain, image_error, interaction_matrix, pd_camera_velocity, retreat_speed,
+)
 from fruitservo.control.inputs import ObservationCheck, check_observation, joint_vector, real_number
 from fruitservo.control.limiter import JointLimiter
 from fruitservo.control.nullspace import (
     feature_jacobian, joints_to_lock, orientation_drift, prioritized_joint_velocity, secondary_joint_velocity,
 )
-from fruitservo.control.reposition import JointMove, plan_joint_move
+from fruitservo.control.reposition import JointMove, paced_joint_move, plan_joint_move
 from fruitservo.control.stages import DepthPlan, Method, Stage, plan_depth_and_speed
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
@@ -47,6 +49,9 @@ STALL_REST_M_S = 0.005  # converge: a stalled depth ends the approach only with 
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
 PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of each matrix's largest singular value
+CAMERA_SPEED_TRIES = 3  # fast: a command over the camera's speed limit is taken again at most this many times
+CAMERA_SPEED_MARGIN = 0.99  # each time aiming this far under the limit
+CAMERA_SPEED_CHECKED = 0.8  # fast: a command is checked where it acts once over this share of the limit where the arm is now
 MOVE_SAMPLE_S = 0.02  # a planned joint move is checked against the workspace box this often along its way, s
 
 
@@ -325,6 +330,11 @@ class Servo:
                     break
             if chosen is not None:
                 break
+        if chosen is not None and self.method is Method.FAST:  # the camera inside fast.speed_m_s on the way too
+            target = np.asarray(chosen.trajectory.at_time(chosen.duration_s)[0])
+            chosen = paced_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, target, self._qd_max,
+                                      lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3, self._camera_speed,
+                                      self.cfg.fast.speed_m_s, MOVE_SAMPLE_S)
         if chosen is not None:
             self._reach = Reach(True, "", reach.q_goal_rad, reach.drift_rad)
         return chosen
@@ -430,9 +440,11 @@ class Servo:
 
     def _move_leaves_workspace(self, move: JointMove) -> str:
         """``leaves_workspace`` along a planned joint move, sampled every MOVE_SAMPLE_S."""
-        times = np.linspace(0.0, move.duration_s, max(2, int(np.ceil(move.duration_s / MOVE_SAMPLE_S)) + 1))
-        return self.leaves_workspace(
-            (self.arm.T_base_ee(np.asarray(move.trajectory.at_time(float(t))[0])) @ self.T_ee_cam)[:3, 3] for t in times)
+        return self.leaves_workspace((self.arm.T_base_ee(q) @ self.T_ee_cam)[:3, 3] for q, _ in move.samples(MOVE_SAMPLE_S))
+
+    def _camera_speed(self, q: Array, qd: Array) -> float:
+        """The camera's speed at joint angles ``q`` under joint speeds ``qd``, m/s."""
+        return float(np.linalg.norm(self.arm.kinematics(q, self.T_ee_cam[:3, 3])[1][:3] @ qd))
 
     def _not_seen(self, t_s: float, why: str) -> tuple[Array, Telemetry]:
         """No usable observation this cycle: slow down, and after ``lost_timeout_s`` stop for good."""
@@ -503,7 +515,7 @@ class Servo:
                 return self._brake(t_s, Status.SENSOR_FAULT, f"no laser depth for {dep.laser_timeout_s:g} s while approaching", record)
         else:
             self._sup.t_laser_missing_since_s = NAN
-        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing, e, float(np.linalg.norm(v_base_now)))
+        arrival = self._arrival(plan.stage, plan.z_m, plan.laser_missing, e, float(np.linalg.norm(v_base_now)), t_s)
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
@@ -515,15 +527,18 @@ class Servo:
             g = finishing_gain(v_z, plan.z_m, ctl.z_star_m, ctl.finish_gain_max_s)
             kp = (max(kp[0], g), max(kp[1], g), kp[2])
         v_cam = pd_camera_velocity(error, rate, plan.z_m, v_z, cam.f_px, kp, ctl.kd, du, dv)
-        if self.method is Method.FAST:  # the camera's speed, lateral motion included, inside fast.speed_m_s
-            v_cam *= min(1.0, self.cfg.fast.speed_m_s / max(float(np.linalg.norm(v_cam)), 1e-12))
         detail = "" if obs is not None else "fruit fills the image: laser depth, dead-reckoned lateral place"
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
         qd_wanted = sol.qd_rad_s
         ns = self.cfg.null_space
-        if ns.enabled and self._R_start is not None:
-            A = feature_jacobian(J, R_base_cam, du, dv, plan.z_m, cam.f_px)
+        A = feature_jacobian(J, R_base_cam, du, dv, plan.z_m, cam.f_px) if ns.enabled else None
+        if A is not None and sol.lam > 0.0 and self.method is Method.FAST:
+            # fast, where eq. 16 damps: the damped 6-D solve gives up the features and the orientation alike, and
+            # the camera turns off the fruit; the features keep priority instead, the orientation gives way.
+            features = interaction_matrix(du, dv, plan.z_m, cam.f_px) @ v_cam
+            qd_wanted = prioritized_joint_velocity(A, J[3:], features, np.ones(J.shape[1], dtype=bool), PRIORITY_DAMPING)
+        if A is not None and self._R_start is not None:
             lim = self.arm.limits
             drift = orientation_drift(self._R_start, R_base_cam)
             qd_wanted = qd_wanted + secondary_joint_velocity(
@@ -538,12 +553,52 @@ class Servo:
                 qd_wanted = prioritized_joint_velocity(A, J[3:], A @ qd_wanted, ~locked, PRIORITY_DAMPING)
         if not np.all(np.isfinite(qd_wanted)):
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
+        qd_sent = self._qd
         qd = self._limiter.step(qd_wanted, self._dt_s)
+        if self.method is Method.FAST:
+            qd = self._hold_camera_speed(qd_wanted, qd, qd_sent, q, J)
         return qd.copy(), Telemetry(
             t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
             sigma_min=sol.sigma_min, lam=sol.lam, radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m,
             **record,
         )
+
+    def _hold_camera_speed(self, qd_wanted: Array, qd: Array, qd_sent: Array, q: Array, J: Array) -> Array:
+        """``fast``: the command ``qd`` with the camera's speed, lateral and null-space motion included, inside
+        ``fast.speed_m_s`` where the command acts: the command already sent carries the arm on first, and the
+        Jacobian changes on the way, so the speed is taken half an interval into the command's own.
+
+        The wanted velocity is scaled inside the limit, in the present pose and (once the command comes near
+        the limit) in the acting pose. A command still over it there, the limiter lagging its target, is taken
+        again with the wanted velocity scaled further, by the secant through the last two tries (the
+        proportional cut at least), at most CAMERA_SPEED_TRIES times, and the slowest kept: jerk-limited, the
+        limiter cannot always stop accelerating within one interval, so a little may be left."""
+        limit, dt = self.cfg.fast.speed_m_s, self._dt_s
+        scale = min(1.0, limit / max(float(np.linalg.norm(J[:3] @ qd_wanted)), 1e-12))
+        if scale < 1.0:
+            qd = self._limiter.retake(scale * qd_wanted, dt)
+        if float(np.linalg.norm(J[:3] @ qd)) < CAMERA_SPEED_CHECKED * limit:
+            return qd
+        acting = q + qd_sent * (self.cfg.control.actuation_delay_cycles * dt) + 0.5 * qd * dt
+        J_v = self.arm.kinematics(acting, self.T_ee_cam[:3, 3])[1][:3]
+        wanted_speed = float(np.linalg.norm(J_v @ qd_wanted))
+        if scale * wanted_speed > limit:
+            scale = limit / wanted_speed
+            qd = self._limiter.retake(scale * qd_wanted, dt)
+        speed = float(np.linalg.norm(J_v @ qd))
+        best, tried = (speed, scale), None
+        for _ in range(CAMERA_SPEED_TRIES):
+            if speed <= limit:
+                return qd
+            aim = CAMERA_SPEED_MARGIN * limit
+            next_scale = scale * aim / speed  # the proportional cut
+            if tried is not None and speed < tried[1]:  # the secant through this try and the last
+                next_scale = min(next_scale, scale + (aim - speed) * (scale - tried[0]) / (speed - tried[1]))
+            tried, scale = (scale, speed), max(0.0, next_scale)
+            qd = self._limiter.retake(scale * qd_wanted, dt)
+            speed = float(np.linalg.norm(J_v @ qd))
+            best = min(best, (speed, scale))
+        return qd if speed <= best[0] else self._limiter.retake(best[1] * qd_wanted, dt)
 
     def _hold_depth(self, z_m: float, t_s: float) -> float | None:
         """Where the approach waits while the radius is still unmeasured (None: no wait): as close as the
@@ -582,7 +637,9 @@ class Servo:
                 return self._profile.brake(self._dt_s)
             view = view_keeping_depth(du, dv, plan.z_m, cam.width_px / 2, cam.height_px / 2, VIEW_MARGIN_PX)
             target = max(ctl.z_star_m if hold is None else hold, view)
-            return self._profile.speed(plan.z_m - target, self._dt_s, target == ctl.z_star_m, self._approach_share(J, R))
+            final = target == ctl.z_star_m
+            return self._profile.speed(plan.z_m - target, self._dt_s, final, self._approach_share(J, R),
+                                       self._stop_band_m(t_s) if final else None)
         v_z = plan.v_z_m_s
         if hold is not None and plan.z_m <= hold + HOLD_BAND_M:
             v_z = min(v_z, HOLD_GAIN_S * (plan.z_m - hold))
@@ -652,18 +709,28 @@ class Servo:
             return NAN, Refusal.OFF_FRUIT
         return z, self._laser.update(z, t_s)
 
-    def _arrival(self, stage: Stage, z_m: float, laser_missing: bool, e_px: float, camera_speed_m_s: float) -> str:
-        """The stop rule: depth within tolerance of z*, or no longer falling near it; with the converging
+    def _stop_band_m(self, t_s: float) -> float:
+        """How near z* the depth counts as there, m: ``control.stop_tolerance_m``, widened to ``control.stop_sigmas``
+        standard deviations of the filtered laser depth."""
+        ctl, belief = self.cfg.control, self._laser.belief
+        if belief is None or self._laser.depth_m(t_s, self.cfg.depth.laser_timeout_s) is None:
+            return ctl.stop_tolerance_m
+        return max(ctl.stop_tolerance_m, ctl.stop_sigmas * math.sqrt(belief.var_m2))
+
+    def _arrival(self, stage: Stage, z_m: float, laser_missing: bool, e_px: float, camera_speed_m_s: float,
+                 t_s: float) -> str:
+        """The stop rule: depth within the stop band of z* (``_stop_band_m``), or no longer falling near it; with the converging
         finish also the lateral error (e z / f) under its tolerance, or no longer falling, and a depth
         that stopped falling counts only with the camera nearly at rest (STALL_REST_M_S: an arm
         swinging about a singular pose near the goal is not there)."""
         ctl, sup = self.cfg.control, self._sup
         if stage is not Stage.APPROACH or laser_missing:
             return ""
-        past = ctl.lateral_finish == "converge" and z_m < ctl.z_star_m - ctl.stop_tolerance_m  # carried past z*
-        sup.depth_ok_count = sup.depth_ok_count + 1 if z_m <= ctl.z_star_m + ctl.stop_tolerance_m and not past else 0
+        band = self._stop_band_m(t_s)
+        past = ctl.lateral_finish == "converge" and z_m < ctl.z_star_m - band  # carried past z*
+        sup.depth_ok_count = sup.depth_ok_count + 1 if z_m <= ctl.z_star_m + band and not past else 0
         if sup.depth_ok_count >= ctl.settle_cycles:
-            depth = f"depth within {ctl.stop_tolerance_m * 1000:g} mm of z*"
+            depth = f"depth within {band * 1000:.2g} mm of z*"
         else:
             if z_m < sup.z_best_m - ctl.stall_epsilon_m:
                 sup.z_best_m, sup.stall_count = z_m, 0
