@@ -63,7 +63,7 @@ def test_fast_reaches_the_paper_pick_quicker_than_the_paper_and_inside_its_limit
 
 def test_the_camera_keeps_inside_its_speed_limit_on_seeded_picks_joint_moves_included(jaka):
     """The camera's true speed, cycle to cycle, over wide picks, some of them after a joint move to a viewing
-    pose: inside fast.speed_m_s, but for what a jerk-limited command cannot take off within one interval."""
+    pose: inside fast.speed_m_s (0.5 % allowed for the rounding of a jerk-limited command's last interval)."""
     moved, peaks = 0, []
     for seed in range(2000, 2024):
         scenario = point_scenario("wide", jaka, FAST, seed, randomize=True)
@@ -71,7 +71,7 @@ def test_the_camera_keeps_inside_its_speed_limit_on_seeded_picks_joint_moves_inc
         moved += any(t.stage is Stage.REPOSITION for t in record.telemetry)
         peaks.append(camera_speeds(record).max(initial=0.0))
     assert moved >= 3  # the joint moves are covered
-    assert max(peaks) <= FAST.fast.speed_m_s * 1.02, max(peaks)
+    assert max(peaks) <= FAST.fast.speed_m_s * 1.005, max(peaks)
 
 
 def test_the_profile_holds_still_inside_its_settling_band():

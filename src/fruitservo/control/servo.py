@@ -49,9 +49,10 @@ STALL_REST_M_S = 0.005  # converge: a stalled depth ends the approach only with 
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
 PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of each matrix's largest singular value
-CAMERA_SPEED_TRIES = 3  # fast: a command over the camera's speed limit is taken again at most this many times
-CAMERA_SPEED_MARGIN = 0.99  # each time aiming this far under the limit
 CAMERA_SPEED_CHECKED = 0.8  # fast: a command is checked where it acts once over this share of the limit where the arm is now
+CAMERA_SPEED_AHEAD = 2.0  # the wanted velocity is held inside the limit this many intervals further on as well
+CAMERA_SPEED_TRIES = 3  # a command over the limit is taken again at most this many times
+CAMERA_SPEED_MARGIN = 0.99  # each time aiming this far under the limit
 MOVE_SAMPLE_S = 0.02  # a planned joint move is checked against the workspace box this often along its way, s
 
 
@@ -569,7 +570,8 @@ class Servo:
         Jacobian changes on the way, so the speed is taken half an interval into the command's own.
 
         The wanted velocity is scaled inside the limit, in the present pose and (once the command comes near
-        the limit) in the acting pose. A command still over it there, the limiter lagging its target, is taken
+        the limit) in the acting pose and CAMERA_SPEED_AHEAD intervals beyond it: the limiter takes a few
+        intervals to reach it, and a swinging arm's Jacobian grows by several per cent an interval. A command still over it there, the limiter lagging its target, is taken
         again with the wanted velocity scaled further, by the secant through the last two tries (the
         proportional cut at least), at most CAMERA_SPEED_TRIES times, and the slowest kept: jerk-limited, the
         limiter cannot always stop accelerating within one interval, so a little may be left."""
@@ -581,7 +583,8 @@ class Servo:
             return qd
         acting = q + qd_sent * (self.cfg.control.actuation_delay_cycles * dt) + 0.5 * qd * dt
         J_v = self.arm.kinematics(acting, self.T_ee_cam[:3, 3])[1][:3]
-        wanted_speed = float(np.linalg.norm(J_v @ qd_wanted))
+        J_ahead = self.arm.kinematics(acting + CAMERA_SPEED_AHEAD * qd * dt, self.T_ee_cam[:3, 3])[1][:3]
+        wanted_speed = max(float(np.linalg.norm(J_v @ qd_wanted)), float(np.linalg.norm(J_ahead @ qd_wanted)))
         if scale * wanted_speed > limit:
             scale = limit / wanted_speed
             qd = self._limiter.retake(scale * qd_wanted, dt)
