@@ -105,3 +105,18 @@ def test_a_paced_move_keeps_the_camera_under_its_limit_on_the_same_path(jaka, se
     k = fast.duration_s / paced.duration_s
     for t in np.linspace(0.0, paced.duration_s, 7):
         assert np.allclose(paced.trajectory.at_time(t)[0], fast.trajectory.at_time(k * t)[0], atol=1e-6)
+
+
+def test_the_servo_stops_at_a_joint_limit_before_the_safety_layer_has_to(jaka):
+    """Picks driven into a joint limit (no reach check, no null space to steer clear): the servo checks the
+    command it is about to send, not only the last one, so it brakes inside its own margin and the safety
+    layer's stop, with its smaller margin, never latches."""
+    from fruitservo.runs import pick_trial
+
+    cfg = from_dict({"control": {"method": "fast"}, "limits": {"reach_check": False}, "null_space": {"enabled": False}})
+    stopped = 0
+    for seed in range(3100, 3136):
+        record = pick_trial(jaka, cfg, point_scenario("wide", jaka, cfg, seed, randomize=True))
+        assert not any(verdict.latched for verdict in record.safety), seed
+        stopped += any(t.status is Status.LIMIT for t in record.telemetry)
+    assert stopped >= 5  # the limit is met, and met in time

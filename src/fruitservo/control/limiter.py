@@ -61,9 +61,13 @@ class JointLimiter:
         self.state = CommandState.steady(np.zeros(self.qd_max.size))
         self._before = self.state
 
+    def undo(self) -> None:
+        """Back to where the last step started."""
+        self.state = self._before
+
     def retake(self, qd_wanted_rad_s: Array, dt_s: float) -> Array:
         """``step`` again from where the last step started, towards another wanted velocity, rad/s."""
-        self.state = self._before
+        self.undo()
         return self.step(qd_wanted_rad_s, dt_s)
 
     def step(self, qd_wanted_rad_s: Array, dt_s: float) -> Array:

@@ -243,7 +243,7 @@ class Servo:
             return self._brake(t_s, Status.TIMEOUT, f"no arrival within {self.cfg.limits.max_duration_s:g} s")
         joint = self._joint_near_limit(q)
         if joint is not None:
-            return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin")
+            return self._limit_stop(t_s, joint)
         if self._move is not None:
             if not self._move.done:
                 return self._follow_move(t_s)
@@ -558,6 +558,10 @@ class Servo:
         qd = self._limiter.step(qd_wanted, self._dt_s)
         if self.method is Method.FAST:
             qd = self._hold_camera_speed(qd_wanted, qd, qd_sent, q, J)
+        joint = self._joint_near_limit(q)  # the command about to be sent, not only the last one
+        if joint is not None:
+            self._limiter.undo()
+            return self._limit_stop(t_s, joint, record)
         return qd.copy(), Telemetry(
             t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
             sigma_min=sol.sigma_min, lam=sol.lam, radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m,
@@ -765,6 +769,11 @@ class Servo:
             rate = filtered_derivative(mem.error_px, mem.rate_px_s, error, t_s - mem.t_s, self.cfg.control.derivative_tau_s)
         self._memory = _ErrorMemory(error, rate, t_s)
         return rate
+
+    def _limit_stop(self, t_s: float, joint: int, record: dict | None = None) -> tuple[Array, Telemetry]:
+        """Brake for good: ``joint``'s braking path reaches its position margin."""
+        return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin",
+                           record)
 
     def _joint_near_limit(self, q: Array) -> int | None:
         """First joint whose braking distance at the current command reaches its position margin."""
