@@ -48,6 +48,25 @@ def test_one_apple_is_picked_and_lands_in_the_bin(jaka, cfg):
     assert not any(result.final_command_rad_s)
 
 
+def test_the_grasps_advance_stops_short_of_the_fruit_and_leaves_it_on_its_stem(jaka, cfg):
+    """The gripper's advance onto the fruit slows as it arrives: the lens stays clear of the skin (the arm, one
+    period late and jerk-limited, used to carry it on into the fruit and push it off its stem before the
+    fingers closed), and the fruit is still on its stem when they start to close."""
+    tree = _one_apple(cfg)
+    radius = tree.apples[0].spec.radius_m
+    gaps, attached_at_close = [], []
+
+    def watch(cell, _cycle):
+        if cell.phase is Phase.GRASP and cell.sim.fingers_open:
+            T = cell.devices.T_world_cam
+            gaps.append(float((T[:3, :3].T @ (cell.sim.apple_m(0) - T[:3, 3]))[2]) - radius)
+            attached_at_close.append(cell.sim.attached(0))
+
+    harvest(jaka, cfg, tree, on_cycle=watch)
+    assert gaps and min(gaps) > 0.003, min(gaps)
+    assert all(attached_at_close)
+
+
 def test_a_stem_stronger_than_the_grip_is_held_and_the_arm_ends_at_rest(jaka, cfg):
     result = harvest(jaka, cfg, _one_apple(cfg, pull_off_n=500.0))
     _accounted(result)

@@ -60,6 +60,8 @@ VIEW_STANDOFF_MIN_SHARE = 0.7  # a viewing pose comes this share of harvest.view
 SHOULDER_M = np.array([0.0, 0.0, 0.15])  # about where the arm's shoulder is, base frame: the second approach
 VIEW_SOLUTIONS = 6            # joint solutions gathered for a viewing pose, the nearest the present pose taken
 GRASP_CLEARANCE_M = 0.008  # the grasp's advance leaves at least this between the lens and the fruit
+ADVANCE_GAIN_S = 5.0       # the advance's speed is this times the distance left, 1/s (at most harvest.pull_speed_m_s)
+ADVANCE_DONE_M = 0.001     # and it ends this near its end
 LASER_WAIT_S = 0.2  # a grasp check waits this long for a laser reading before it takes none as nothing in the beam
 
 
@@ -619,8 +621,11 @@ class Grasp(_Step):
         cell, h = self.cell, self.cell.cfg.harvest
         cell.phase = Phase.GRASP
         if math.isnan(self.t0):
-            advanced = float((cell.devices.T_world_cam[:3, 3] - self.T0[:3, 3]) @ self.T0[:3, 2])
-            if advanced < self.advance_m and camera_move(cell, np.array([0.0, 0.0, h.pull_speed_m_s]), np.zeros(3)):
+            # the advance slows as it arrives (v = gain x what is left), so that the arm, one period late and
+            # braking inside its jerk limit, does not carry the lens on into the fruit and push it off its stem
+            left = self.advance_m - float((cell.devices.T_world_cam[:3, 3] - self.T0[:3, 3]) @ self.T0[:3, 2])
+            speed = min(h.pull_speed_m_s, ADVANCE_GAIN_S * left)
+            if left > ADVANCE_DONE_M and camera_move(cell, np.array([0.0, 0.0, speed]), np.zeros(3)):
                 return BT.RUNNING
             cell.hold()
             if not cell.at_rest:
