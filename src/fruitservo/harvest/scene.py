@@ -1,9 +1,11 @@
 """The harvest scene in MuJoCo (``MjSpec``): the arm with an actuated three-finger gripper, a tree whose
 apples hang on stems that can break, and a padded bin.
 
-The gripper: three fingers round the camera, left, right and below it. Three rather than two because
-the finger below carries the fruit's weight once it is off its stem, while the two at its sides keep
-it from rolling out; none above it, where the stem, its spur and the branch are in the way; fingers
+The gripper: three fingers round the camera, 120 deg apart: one below it, one at each upper side, none
+straight above it, where the stem, its spur and the branch are in the way. Three rather than two because
+the finger below carries the fruit's weight once it is off its stem; spread evenly because fingers at
+the sides alone (left, right, below: an earlier design) squeeze a fruit that sits a little low further
+down, harder than the finger below holds, and it pushed that finger fully open; fingers
 rather than suction because a suction cup needs a clean patch of skin, which a leaf or the stem's
 cavity often denies it.
 Each finger hinges at the palm's rim; opened, it splays outside the camera's view; a position
@@ -35,8 +37,8 @@ from fruitservo.sim.scene import APPLE_DENSITY_KG_M3, SceneHandles, add_environm
 
 # collision bits: fingers with fruit; arm with obstacles; fruit with fruit, bin and ground
 GRIP, OBSTACLE, FRUIT = 1, 2, 4
-FINGER_ANGLES_RAD = (0.0, math.pi / 2, math.pi)  # about the optical axis (image x right, y down): right,
-# below and left of the lens, none above it, where the stem, its spur and the branch are
+FINGER_ANGLES_RAD = (-math.pi / 6, math.pi / 2, 7 * math.pi / 6)  # about the optical axis (image x right, y
+# down): upper right, below and upper left of the lens, 120 deg apart, none straight above it
 FINGER_LENGTH_M = 0.10
 FINGER_RIM_M = 0.055          # the hinges' distance from the optical axis
 FINGER_OPEN_RAD = -0.25       # finger angle when open (negative: outwards): the tips 80 mm off the axis, at the

@@ -488,7 +488,7 @@ def _plan(cell: HarvestCell, q_from: Array, q_to: Array, share: float = 1.0) -> 
 
 def view_target(cell: HarvestCell) -> Array | None:
     """The apple in hand's viewing pose: on the scan's line of sight to it, looking along it with the scan's roll
-    (the fingers left, right and below), ``harvest.view_standoff_m`` short of its nearest plausible place (less,
+    (a finger below, one at each upper side), ``harvest.view_standoff_m`` short of its nearest plausible place (less,
     down to VIEW_STANDOFF_MIN_SHARE of it, where the arm cannot), so that it is straight ahead whatever its size;
     of the joint solutions found, the nearest the present pose; else the scan pose (the servo then starts from
     there)."""
