@@ -55,6 +55,7 @@ VIEW_PROBE_M = 0.6        # the scan pose must see this far along its image's co
 MAX_SECONDS_PER_APPLE = 30.0  # a harvest that runs longer than this per apple is stopped
 SETTLE_MIN_S, SETTLE_MAX_S = 0.2, 3.0  # a released apple is scored once at rest, after 0.2 s and within 3 s
 SETTLED_M_S = 0.02
+REACH_STEP_M = 0.03  # an apple's reach is tried along its line of sight this often before it is refused
 CANOPY_DEPTH_M = 0.12  # a sighting's places are held within this of the median depth of the scan's sightings
 VIEW_STANDOFF_MIN_SHARE = 0.7  # a viewing pose comes this share of harvest.view_standoff_m nearer where it must
 SHOULDER_M = np.array([0.0, 0.0, 0.15])  # about where the arm's shoulder is, base frame: the second approach
@@ -101,6 +102,7 @@ class Sighting:
     apple: int | None
     z_m: float  # its depth in the scan camera for the middle plausible radius, m
     ray: Array  # its line of sight from the scan camera, a unit vector (base frame)
+    span_m: tuple[Array, Array]  # its places for the smallest and the largest plausible radius, not held to the canopy
 
     @property
     def place_m(self) -> Array:
@@ -305,7 +307,7 @@ class HarvestCell:
             places = [transform_point(T_world_cam, np.array([du * z / cam.f_px, dv * z / cam.f_px, z])) for z in depths]
             ray = T_world_cam[:3, :3] @ np.array([du / cam.f_px, dv / cam.f_px, 1.0])
             out.append(Sighting(c, places, _match(c, truth, cam.f_px, cam.u0_px, cam.v0_px), depths[len(depths) // 2],
-                                ray / np.linalg.norm(ray)))
+                                ray / np.linalg.norm(ray), (places[0], places[-1])))
         return out
 
 
@@ -408,9 +410,14 @@ def goal_unreachable(arm: Arm, cfg: FruitservoConfig, q_start: Array, fruit_m: A
 
 
 def _unreachable(cell: HarvestCell, s: Sighting) -> str:
-    """Why no pose of the arm puts the camera at the goal for any plausible place of the sighting ('' if one does)."""
+    """Why no pose of the arm puts the camera at the goal anywhere the sighting may be ('' if one does): its places
+    for the plausible radii held to the canopy, then the whole stretch of its line of sight those radii span, every
+    REACH_STEP_M (the reachable part of a line of sight is an interval, which three places can straddle, and the
+    canopy's hold can put them all beyond it)."""
+    near, far = s.span_m
+    steps = np.linspace(0.0, 1.0, max(2, int(np.ceil(float(np.linalg.norm(far - near)) / REACH_STEP_M)) + 1))
     reason = ""
-    for place in s.places_m:
+    for place in [*s.places_m, *(near + t * (far - near) for t in steps)]:
         why = goal_unreachable(cell.arm, cell.cfg, cell.q_scan, place)
         if not why:
             return ""
