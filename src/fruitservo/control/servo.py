@@ -313,7 +313,7 @@ class Servo:
         lim, reach = self.cfg.limits, self._reach
         if reach is None or reach.q_goal_rad is None:
             return None
-        chosen = None
+        chosen, q_view = None, None
         for group in (self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=True),
                       self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=False) if tolerated else ()):
             fewest = tolerated + 1
@@ -326,14 +326,13 @@ class Servo:
                     continue
                 failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
                 if failures < fewest:
-                    chosen, fewest = move, failures
+                    chosen, q_view, fewest = move, view.q_goal_rad, failures
                 if fewest == 0:
                     break
             if chosen is not None:
                 break
-        if chosen is not None and self.method is Method.FAST:  # the camera inside fast.speed_m_s on the way too
-            target = np.asarray(chosen.trajectory.at_time(chosen.duration_s)[0])
-            chosen = paced_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, target, self._qd_max,
+        if q_view is not None and self.method is Method.FAST:  # the camera inside fast.speed_m_s on the way too
+            chosen = paced_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, q_view, self._qd_max,
                                       lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3, self._camera_speed,
                                       self.cfg.fast.speed_m_s, MOVE_SAMPLE_S)
         if chosen is not None:
@@ -555,6 +554,8 @@ class Servo:
         if not np.all(np.isfinite(qd_wanted)):
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
         qd_sent = self._qd
+        if self.method is Method.FAST:  # the camera's speed, null-space motion included, inside fast.speed_m_s here
+            qd_wanted = qd_wanted * min(1.0, self.cfg.fast.speed_m_s / max(float(np.linalg.norm(J[:3] @ qd_wanted)), 1e-12))
         qd = self._limiter.step(qd_wanted, self._dt_s)
         if self.method is Method.FAST:
             qd = self._hold_camera_speed(qd_wanted, qd, qd_sent, q, J)
@@ -569,28 +570,26 @@ class Servo:
         )
 
     def _hold_camera_speed(self, qd_wanted: Array, qd: Array, qd_sent: Array, q: Array, J: Array) -> Array:
-        """``fast``: the command ``qd`` with the camera's speed, lateral and null-space motion included, inside
-        ``fast.speed_m_s`` where the command acts: the command already sent carries the arm on first, and the
-        Jacobian changes on the way, so the speed is taken half an interval into the command's own.
+        """``fast``: the command ``qd`` (the limiter's step towards ``qd_wanted``, already inside the limit in the
+        present pose) with the camera's speed inside ``fast.speed_m_s`` where the command acts: the command
+        already sent carries the arm on first, and the Jacobian changes on the way, so the speed is taken half
+        an interval into the command's own.
 
-        The wanted velocity is scaled inside the limit, in the present pose and (once the command comes near
-        the limit) in the acting pose and CAMERA_SPEED_AHEAD intervals beyond it: the limiter takes a few
-        intervals to reach it, and a swinging arm's Jacobian grows by several per cent an interval. A command still over it there, the limiter lagging its target, is taken
-        again with the wanted velocity scaled further, by the secant through the last two tries (the
-        proportional cut at least), at most CAMERA_SPEED_TRIES times, and the slowest kept: jerk-limited, the
-        limiter cannot always stop accelerating within one interval, so a little may be left."""
+        Once the command comes near the limit, the wanted velocity is held inside it in the acting pose and
+        CAMERA_SPEED_AHEAD intervals beyond it (the limiter takes a few intervals to reach it, and a swinging
+        arm's Jacobian grows by several per cent an interval). A command still over it there is taken again
+        with the wanted velocity scaled further, by the secant through the last two tries (the proportional
+        cut at least), at most CAMERA_SPEED_TRIES times, and the slowest kept: jerk-limited, the limiter cannot
+        always stop accelerating within one interval, so a little may be left."""
         limit, dt = self.cfg.fast.speed_m_s, self._dt_s
-        scale = min(1.0, limit / max(float(np.linalg.norm(J[:3] @ qd_wanted)), 1e-12))
-        if scale < 1.0:
-            qd = self._limiter.retake(scale * qd_wanted, dt)
         if float(np.linalg.norm(J[:3] @ qd)) < CAMERA_SPEED_CHECKED * limit:
             return qd
         acting = q + qd_sent * (self.cfg.control.actuation_delay_cycles * dt) + 0.5 * qd * dt
         J_v = self.arm.kinematics(acting, self.T_ee_cam[:3, 3])[1][:3]
         J_ahead = self.arm.kinematics(acting + CAMERA_SPEED_AHEAD * qd * dt, self.T_ee_cam[:3, 3])[1][:3]
-        wanted_speed = max(float(np.linalg.norm(J_v @ qd_wanted)), float(np.linalg.norm(J_ahead @ qd_wanted)))
-        if scale * wanted_speed > limit:
-            scale = limit / wanted_speed
+        wanted_speed = max(float(np.linalg.norm(J_v @ qd_wanted)), float(np.linalg.norm(J_ahead @ qd_wanted)), 1e-12)
+        scale = min(1.0, limit / wanted_speed)
+        if scale < 1.0:
             qd = self._limiter.retake(scale * qd_wanted, dt)
         speed = float(np.linalg.norm(J_v @ qd))
         best, tried = (speed, scale), None
