@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 
 # the names of sim.scenarios.SIM_SCENARIOS, kept here so that the CLI starts without Pinocchio
 SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard", "wide")
+TREE = "tree"  # experiments.campaign.TREE: the harvest of whole trees
 
 
 def _config_with_method(path: str | None, method: str | None, detector: str | None = None) -> FruitservoConfig:
@@ -150,6 +151,21 @@ def _print_harvest_totals(summaries: list[dict]) -> None:
           f"({summaries[0]['bruise_threshold_n']:g} N) {sum(s['bruised'] for s in summaries)}")
 
 
+def _print_tree_campaign(s: dict, method: str) -> None:
+    """A tree campaign's totals (``experiments.campaign.summarize_tree_table``)."""
+    c, share = s["cycle_s"], s["tree_share"]
+    print(f"{s['trees']} trees harvested with {method}: {s['apples']} apples, {s['reachable']} reachable, "
+          f"{s['outcomes'].get('picked', 0)} in the bin ({100 * s['picked_share_of_reachable']:.1f} % of the reachable"
+          + (f"; per tree lowest {100 * share['min']:.0f} %, median {100 * share['median']:.0f} %" if share else "") + ")")
+    print("outcomes " + ", ".join(f"{k} {v}" for k, v in s["outcomes"].items()))
+    if c["picked"]:
+        print(f"cycle per picked apple (leaving the previous one to releasing this one) over {c['picked']} apples: median "
+              f"{c['median']:.2f} s, p95 {c['p95']:.2f}; phases (median over trees) "
+              + ", ".join(f"{p} {v:.2f}" for p, v in s["median_phase_s"].items()) + " s")
+    print(f"collisions {s['collisions']} (on {s['trees_with_collisions']} trees); apples over the bruise threshold "
+          f"{s['bruised']} (on {s['trees_with_bruises']} trees)")
+
+
 def _overrides(path: str | None) -> dict:
     """A TOML file's overrides as a plain dict (validated), for campaigns that ship them to workers."""
     if path is None:
@@ -193,11 +209,17 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     overrides = _overrides(args.config)
     if args.detector:
         overrides.setdefault("perception", {})["detector"] = args.detector
-    spec = CampaignSpec(args.scenario, args.method, args.trials, args.seed, args.engine, overrides, args.arm)
-    out = Path(args.out or f"runs/campaign-{args.scenario}-{args.method}-{args.engine}-seed{args.seed}")
+    method = args.method or ("fast" if args.scenario == TREE else "continuous")
+    spec = CampaignSpec(args.scenario, method, args.trials, args.seed, args.engine, overrides, args.arm)
+    out = Path(args.out or f"runs/campaign-{args.scenario}-{method}-{args.engine}-seed{args.seed}")
     result = run_campaign(spec, out, args.workers, args.scheduler)
     s = result.summary
-    print(f"{s['trials']} trials of {args.scenario} with {args.method} on the {args.engine} engine: "
+    if args.scenario == TREE:
+        _print_tree_campaign(s, method)
+        print(f"{s['trials_run_now']} trees harvested now in {s['wall_time_s']:.1f} s ({s['workers']} workers); table "
+              f"{result.table_path}" + ("; per-apple tables under its trees/" if not args.scheduler else ""))
+        return 0
+    print(f"{s['trials']} trials of {args.scenario} with {method} on the {args.engine} engine: "
           f"success {s['success_rate']:.1%}, statuses {s['statuses']}")
     e, t = s["error_mm"], s["motion_time_s"]
     print(f"error mean {e['mean']:.2f} mm, median {e['median']:.2f}, p95 {e['p95']:.2f}, max {e['max']:.2f}; "
@@ -509,7 +531,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_sim)
 
     harvest = sub.add_parser("harvest", help="harvest seeded trees in MuJoCo: scan, pick every apple, drop it in the bin")
-    harvest.add_argument("--scenario", default="tree", choices=("tree",))
+    harvest.add_argument("--scenario", default="tree", choices=(TREE,))
     harvest.add_argument("--seed", type=int, default=0, help="the (first) tree's seed")
     harvest.add_argument("--trees", type=int, default=1, help="this many trees, seeds SEED, SEED+1, ...")
     harvest.add_argument("--workers", type=int, default=1, help="worker processes (one tree each at a time)")
@@ -521,9 +543,9 @@ def build_parser() -> argparse.ArgumentParser:
     harvest.set_defaults(func=cmd_harvest)
 
     campaign = sub.add_parser("campaign", help="many seeded trials, local processes or a Dask cluster")
-    campaign.add_argument("--scenario", default="paper-nonsingular",
-                          choices=SCENARIOS)
-    campaign.add_argument("--method", choices=METHODS, default="continuous")
+    campaign.add_argument("--scenario", default="paper-nonsingular", choices=(*SCENARIOS, TREE),
+                          help="a pick scenario, or tree: each trial harvests a whole seeded tree (--engine mujoco)")
+    campaign.add_argument("--method", choices=METHODS, help="the servo's method (default continuous; fast for tree)")
     campaign.add_argument("--trials", type=int, default=100)
     campaign.add_argument("--seed", type=int, default=0)
     campaign.add_argument("--engine", choices=("point", "mujoco"), default="point")

@@ -11,6 +11,13 @@ so a row torn by a kill (cut inside a cell, a NUL-filled tail) is dropped and it
 again; a row whose seed is not the one its index derives from, a table without its
 ``campaign.json``, or a folder holding more trials than asked for is refused with the reason.
 Worker processes end with the campaign's process, however it ends.
+
+The ``tree`` scenario (MuJoCo engine only) is the harvest: a trial is a whole seeded tree, harvested
+by ``harvest.run`` (scan, pick every apple, drop it in the bin), its row the tree's outcome counts,
+cycle times, collisions and bruises; run locally, each tree runs in a process of its own (the joint
+planner's random numbers are per process, so the table is the same however many workers) and leaves
+its run folder (the per-apple table) under the campaign's ``trees/``. On a Dask cluster a worker
+harvests several trees in one process: a tree whose straight paths are blocked may plan others.
 """
 
 from __future__ import annotations
@@ -42,6 +49,7 @@ RESULT_COLUMNS = (
     "error_x_mm", "error_y_mm", "error_z_mm", "error_mm", "drift_roll_rad", "drift_pitch_rad", "drift_yaw_rad",
     "peak_joint_speed_rad_s", "peak_joint_accel_rad_s2", "peak_joint_jerk_rad_s3", "peak_camera_speed_m_s", "min_sigma", "cycles", "radius_est_mm", "radius_sigma_mm",
 )
+TREE = "tree"  # the harvest scenario: one trial is one whole tree
 CHECK_COLUMN = "row_crc32"  # last column: CRC-32 of the row's other cells as written
 
 
@@ -67,7 +75,9 @@ class CampaignSpec:
 
         if self.engine not in ENGINES:
             raise ValueError(f"unknown engine {self.engine!r}: one of {', '.join(ENGINES)}")
-        scenarios = POINT_SCENARIOS if self.engine == "point" else SIM_SCENARIOS
+        scenarios = POINT_SCENARIOS if self.engine == "point" else (*SIM_SCENARIOS, TREE)
+        if self.scenario == TREE and self.engine != "mujoco":
+            raise ValueError(f"scenario {TREE!r} is a harvest in MuJoCo: --engine mujoco")
         if self.scenario not in scenarios:
             raise ValueError(f"scenario {self.scenario!r} does not run on the {self.engine} engine: one of "
                              f"{', '.join(scenarios)}" + (" (orchard needs rendered images: --engine mujoco)"
@@ -78,8 +88,12 @@ class CampaignSpec:
         _arm(self.arm)  # an arm that does not load fails here, not in every trial
 
     def resolved_config(self) -> FruitservoConfig:
-        """The configuration with the campaign's method."""
+        """The configuration with the campaign's method (for a tree, the harvest's servo settings as well)."""
         cfg = from_dict(self.config or {})
+        if self.scenario == TREE:
+            from fruitservo.harvest.run import harvest_config
+
+            return harvest_config(cfg, self.method)
         return from_dict({"control": {"method": self.method}}, cfg)
 
 
@@ -95,12 +109,15 @@ def _arm(name: str):  # one model per worker process
     return load_arm(name)
 
 
-def run_one(spec: CampaignSpec, index: int) -> dict:
-    """Run trial ``index`` of a campaign and return its table row (plain values only)."""
+def run_one(spec: CampaignSpec, index: int, trees_dir: str | None = None) -> dict:
+    """Run trial ``index`` of a campaign and return its table row (plain values only); a tree's run folder goes
+    under ``trees_dir`` when one is given."""
     from fruitservo.metrics import summarize
     from fruitservo.runs import pick_trial
     from fruitservo.sim.scenarios import point_scenario, sim_scenario
 
+    if spec.scenario == TREE:
+        return tree_row(spec, index, trees_dir)
     cfg = spec.resolved_config()
     arm = _arm(spec.arm)
     seed = trial_seed(spec.seed, index)
@@ -114,6 +131,23 @@ def run_one(spec: CampaignSpec, index: int) -> dict:
     row |= {k: float(v) for k, v in sorted(scenario.draws.items())}
     row |= {k: summary[k] for k in RESULT_COLUMNS}
     return row
+
+
+def tree_row(spec: CampaignSpec, index: int, trees_dir: str | None = None) -> dict:
+    """Harvest tree ``index`` of a ``tree`` campaign; its row: apples, reachable ones, each outcome's count, the share
+    of the reachable in the bin, every picked apple's cycle time (space-separated, s), the median of each phase
+    over the picked apples, collisions, bruised apples, the harvest's simulated duration."""
+    from fruitservo.harvest.run import run_tree
+
+    seed = trial_seed(spec.seed, index)
+    folder = None if trees_dir is None else str(Path(trees_dir) / f"tree-seed{seed}")
+    s = run_tree(spec.arm, spec.config or {}, spec.method, seed, folder, False)
+    row: dict = {"trial": index, "seed": seed, "apples": s["apples"], "reachable": s["reachable"]}
+    row |= {f"outcome_{k.replace(' ', '_')}": v for k, v in s["outcomes"].items()}
+    row |= {"picked_share_of_reachable": float(s["picked_share_of_reachable"]),
+            "picked_cycles_s": " ".join(f"{c:.2f}" for c in s["picked_cycles_s"])}
+    row |= {f"median_{p}_s": float(v) for p, v in s["median_phase_s"].items()}
+    return row | {"collisions": s["collisions"], "bruised": s["bruised"], "duration_s": float(s["duration_s"])}
 
 
 def row_checksum(cells: list[str]) -> str:
@@ -194,15 +228,17 @@ def _cell(value: object) -> object:
     return repr(value) if isinstance(value, float) else value
 
 
-def _local_results(spec: CampaignSpec, indices: list[int], workers: int) -> Iterator[dict]:
-    if workers <= 1:
+def _local_results(spec: CampaignSpec, indices: list[int], workers: int, trees_dir: str) -> Iterator[dict]:
+    tree = spec.scenario == TREE
+    if workers <= 1 and not tree:
         for i in indices:
-            yield run_one(spec, i)
+            yield run_one(spec, i, trees_dir)
         return
-    # spawn: worker processes start clean (no inherited OpenGL contexts or Pinocchio data)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=end_with_parent,
-                             initargs=(os.getpid(),)) as pool:
-        futures = [pool.submit(run_one, spec, i) for i in indices]
+    # spawn: worker processes start clean (no inherited OpenGL contexts or Pinocchio data); a tree in a process of its
+    # own, since OMPL draws its random numbers from one generator per process: so a tree repeats whatever ran before it
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=get_context("spawn"), initializer=end_with_parent,
+                             initargs=(os.getpid(),), max_tasks_per_child=1 if tree else None) as pool:
+        futures = [pool.submit(run_one, spec, i, trees_dir) for i in indices]
         for future in as_completed(futures):
             yield future.result()
 
@@ -279,7 +315,7 @@ def run_campaign(
     bar = Progress(spec.trials, len(done), progress)
     started = time.perf_counter()
     results: Iterable[dict] = (_dask_results(spec, todo, scheduler) if scheduler
-                               else _local_results(spec, todo, workers))
+                               else _local_results(spec, todo, workers, str(out_dir / "trees")))
     for row in results:
         writer.append(row)
         bar.step()
@@ -369,11 +405,40 @@ def _reachable_summary(rows: list[dict]) -> dict:
     return out
 
 
+def summarize_tree_table(rows: list[dict]) -> dict:
+    """A tree campaign's totals: apples, reachable ones, the share of those in the bin (over all trees, and the
+    lowest and median tree), each outcome, the cycle time over every picked apple (median, p95), each phase's median
+    over the trees' medians, collisions and bruised apples (and on how many trees)."""
+    def total(key: str) -> int:
+        return sum(int(r[key]) for r in rows)
+
+    outcomes = {k.removeprefix("outcome_").replace("_", " "): total(k) for k in rows[0] if k.startswith("outcome_")}
+    cycles = np.array([float(c) for r in rows for c in str(r["picked_cycles_s"]).split()])
+    shares = np.array([float(r["picked_share_of_reachable"]) for r in rows])
+    shares = shares[np.isfinite(shares)]
+    phases = {k.removeprefix("median_").removesuffix("_s"): np.array([float(r[k]) for r in rows])
+              for k in rows[0] if k.startswith("median_")}
+    reachable = total("reachable")
+    return {
+        "trees": len(rows), "apples": total("apples"), "reachable": reachable, "outcomes": outcomes,
+        "picked_share_of_reachable": outcomes.get("picked", 0) / reachable if reachable else math.nan,
+        "tree_share": {"min": float(shares.min()), "median": float(np.median(shares))} if shares.size else {},
+        "cycle_s": ({"picked": int(cycles.size), "median": float(np.median(cycles)), "p95": float(np.percentile(cycles, 95))}
+                    if cycles.size else {"picked": 0}),
+        "median_phase_s": {p: float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan for p, v in phases.items()},
+        "collisions": total("collisions"), "trees_with_collisions": sum(int(r["collisions"]) > 0 for r in rows),
+        "bruised": total("bruised"), "trees_with_bruises": sum(int(r["bruised"]) > 0 for r in rows),
+    }
+
+
 def summarize_table(rows: list[dict]) -> dict:
-    """Success rate, error statistics per axis (mean, max |.|, variance), time distribution."""
+    """Success rate, error statistics per axis (mean, max |.|, variance), time distribution (a tree campaign's rows:
+    ``summarize_tree_table``)."""
     n = len(rows)
     if n == 0:
         return {"trials": 0}
+    if "apples" in rows[0]:
+        return {"trials": n} | summarize_tree_table(rows)
 
     def column(key: str) -> np.ndarray:
         return np.array([float(r[key]) for r in rows])

@@ -52,6 +52,7 @@ def summarize(result: HarvestResult, bruise_n: float) -> dict:
         "outcomes": outcome_counts(result),
         "picked_share_of_reachable": in_bin_reachable / reachable if reachable else float("nan"),
         "median_cycle_s": float(np.median(cycles)) if cycles else float("nan"),
+        "picked_cycles_s": [float(c) for c in cycles],
         "median_phase_s": {p.value: float(np.median([r.phase_s.get(p, 0.0) for r in picked])) if picked else float("nan")
                            for p in CYCLE_PHASES},
         "collisions": len(result.collisions),
