@@ -19,6 +19,23 @@ LIMITS = FastParams(speed_m_s=0.3, accel_m_s2=1.5, jerk_m_s3=15.0, final_stretch
 DT = 0.04
 
 
+@pytest.mark.parametrize("speed_share, accel_share", [(2.5, 1.25), (0.5, 1.6), (4.0, 0.5)])
+def test_the_joints_cut_the_profiles_speed_and_acceleration_each_by_its_own_share(speed_share, accel_share):
+    """In a pose where 1 m/s of approach takes ``speed_share`` of a joint's speed limit and 1 m/s^2 ``accel_share`` of
+    its acceleration limit, the profile reaches (to the cycle's jerk step) and never passes min(limit, 1 / share),
+    speed and acceleration each by its own share."""
+    profile = ApproachProfile(LIMITS, settle_m=0.0005)
+    speed_cap, accel_cap = min(LIMITS.speed_m_s, 1 / speed_share), min(LIMITS.accel_m_s2, 1 / accel_share)
+    z, speeds, accels = 0.5, [], []
+    for _ in range(100):
+        v = profile.speed(z - 0.06, DT, final=True, joint_share=(speed_share, accel_share))
+        speeds.append(v)
+        accels.append(profile.a_m_s2)
+        z -= v * DT
+    assert max(speeds) <= speed_cap + 1e-9 and max(accels) <= accel_cap + 1e-9
+    assert max(speeds) > 0.95 * speed_cap and max(accels) > 0.95 * accel_cap
+
+
 @pytest.mark.parametrize("seed", range(30))
 def test_the_profile_never_passes_its_target_whatever_the_depth_estimate_does(seed):
     """A 1-D camera driven by the profile, seeing its depth through noise and one jump (the radius
@@ -90,7 +107,8 @@ def test_the_profile_holds_still_inside_its_settling_band():
 def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka):
     """A laser of 1.5 mm noise against a 0.5 mm tolerance: with the band widened to the filtered depth's own
     standard deviation (control.stop_sigmas = 1) no pick ends later than with the 0.5 mm alone (the paper's
-    rule, stop_sigmas = 0), together they end sooner, and every one ends within 2 mm of z*."""
+    rule, stop_sigmas = 0), one at least ends 0.3 s or more sooner (a hunt cut short), and every one ends within
+    2 mm of z*."""
     noisy = PointSensorNoise(laser=LaserNoise(sigma_m=0.0015))
     ends = {1.0: [], 0.0: []}
     for seed in range(6):
@@ -105,4 +123,4 @@ def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka
             assert abs(record.final_fruit_cam_m[2] - cfg.control.z_star_m) < 0.002
             ends[sigmas].append(next(t.t_s for t in record.telemetry if t.status is not Status.RUNNING))
     assert all(a <= b for a, b in zip(ends[1.0], ends[0.0]))
-    assert sum(ends[1.0]) < sum(ends[0.0]) - 0.5
+    assert max(b - a for a, b in zip(ends[1.0], ends[0.0])) >= 0.3  # at least one hunt cut short

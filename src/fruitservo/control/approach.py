@@ -59,14 +59,15 @@ class ApproachProfile:
         self.v_m_s, self.a_m_s2 = 0.0, 0.0
         self.settled = False  # inside the settling band, and not since out of SETTLED_RESUME times it
 
-    def speed(self, remaining_m: float, dt_s: float, final: bool, joint_share: float = 0.0,
+    def speed(self, remaining_m: float, dt_s: float, final: bool, joint_share: tuple[float, float] = (0.0, 0.0),
               settle_m: float | None = None) -> float:
         """Approach speed v_z for the cycle, ``dt_s`` on along the profile from ``remaining_m`` = z - z_target.
 
         ``final``: the target is the goal depth z*, and the last ``final_stretch_m`` is taken slowly;
         otherwise (a depth to wait at) the profile goes straight to rest there. ``joint_share``: the
-        largest share of a joint's speed (and acceleration) limit that 1 m/s (1 m/s^2) of approach
-        takes in the present pose; the profile's limits are cut to what the joints can follow. ``settle_m``:
+        largest share of a joint's speed limit that 1 m/s of approach takes in the present pose, and of
+        its acceleration limit that 1 m/s^2 takes; the profile's speed and acceleration limits are cut to
+        what the joints can follow, each by its own share. ``settle_m``:
         this cycle's settling band, where wider than the one the profile was made with.
         """
         lim, inp = self.limits, self._input
@@ -74,9 +75,9 @@ class ApproachProfile:
         self.settled = abs(remaining_m) <= (SETTLED_RESUME if self.settled else 1.0) * band
         if self.settled:
             return self.brake(dt_s)
-        speed, accel = lim.speed_m_s, lim.accel_m_s2
-        if joint_share > 0.0:
-            speed, accel = min(speed, 1.0 / joint_share), min(accel, 1.0 / joint_share)
+        speed_share, accel_share = joint_share
+        speed = min(lim.speed_m_s, 1.0 / speed_share) if speed_share > 0.0 else lim.speed_m_s
+        accel = min(lim.accel_m_s2, 1.0 / accel_share) if accel_share > 0.0 else lim.accel_m_s2
         final_speed = min(lim.final_speed_m_s, speed)
         # The profile runs on p = -d, moving towards 0 (so that v_z = dp/dt).
         slow = final and remaining_m > lim.final_stretch_m

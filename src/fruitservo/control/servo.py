@@ -624,13 +624,13 @@ class Servo:
             return None
         return z_hold
 
-    def _approach_share(self, J: Array, R_base_cam: Array) -> float:
-        """The largest share of a joint's speed limit (and of its acceleration limit) that 1 m/s (1 m/s^2) of
-        approach along the optical axis takes in this pose (the paper's damped solution of eq. 15)."""
+    def _approach_share(self, J: Array, R_base_cam: Array) -> tuple[float, float]:
+        """The largest share of a joint's speed limit that 1 m/s of approach along the optical axis takes in this
+        pose, and of its acceleration limit that 1 m/s^2 takes (the paper's damped solution of eq. 15)."""
         sing, lim = self.cfg.singularity, self.cfg.limits
-        unit = dls_joint_velocity(J, np.concatenate([R_base_cam[:, 2], np.zeros(3)]), sing.lambda0, sing.w0,
-                                  sing.length_scale).qd_rad_s
-        return float(max(np.max(np.abs(unit) / self._qd_max), np.max(np.abs(unit)) / lim.joint_accel_rad_s2))
+        unit = np.abs(dls_joint_velocity(J, np.concatenate([R_base_cam[:, 2], np.zeros(3)]), sing.lambda0, sing.w0,
+                                         sing.length_scale).qd_rad_s)
+        return float(np.max(unit / self._qd_max)), float(np.max(unit)) / lim.joint_accel_rad_s2
 
     def _approach_speed(self, plan: DepthPlan, du: float, dv: float, J: Array, R: Array, t_s: float) -> float:
         """v_z of the cycle: eq. 8's (the plan's), or with ``fast`` the time-optimal profile's (kept where the
