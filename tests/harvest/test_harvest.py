@@ -67,6 +67,21 @@ def test_the_grasps_advance_stops_short_of_the_fruit_and_leaves_it_on_its_stem(j
     assert all(attached_at_close)
 
 
+def test_locked_fingers_keep_the_squeeze_they_closed_with(jaka, cfg):
+    """Once closed, the fingers' drives lock as a non-backdrivable drive does, holding the torque they were wound
+    to: in the first cycle of the pull, every finger on the fruit still presses with the grip torque (a lock that
+    held the fingers' angles alone let the squeeze fall to what the fruit's push gave back, about 0.4 N m)."""
+    pressing = []
+
+    def watch(cell, _cycle):
+        if cell.phase is Phase.DETACH and not pressing:  # the strongest of as many fingers as touch the fruit
+            pressing.extend(sorted(cell.sim.finger_torques_n_m)[-cell.sim.fingers_on(0):])
+
+    harvest(jaka, cfg, _one_apple(cfg), on_cycle=watch)
+    assert len(pressing) >= 2
+    assert min(pressing) >= 0.95 * cfg.harvest.grip_torque_n_m, pressing
+
+
 def test_a_stem_stronger_than_the_grip_is_held_and_the_arm_ends_at_rest(jaka, cfg):
     result = harvest(jaka, cfg, _one_apple(cfg, pull_off_n=500.0))
     _accounted(result)

@@ -93,9 +93,11 @@ class HarvestSim(MujocoSim):
         self.data.ctrl[self._actuators] = FINGER_CLOSED_RAD if close else FINGER_OPEN_RAD
 
     def lock_fingers(self) -> None:
-        """Hold the fingers where they closed, as a non-backdrivable drive (a worm or lead screw) does: they
-        squeeze no harder, but a pull or a swing of the fruit cannot open them (up to HOLD_TORQUE_N_M)."""
-        self.data.ctrl[self._actuators] = self.data.qpos[self._finger_qadr]
+        """Hold the fingers where they closed, as a non-backdrivable drive (a worm or lead screw) does: the squeeze
+        they closed with stays (the drive holds the torque it was wound to), it grows no further unless the fruit
+        pushes a finger out, and a pull or a swing of the fruit cannot open them (up to HOLD_TORQUE_N_M)."""
+        preload = self.finger_torques_n_m / HOLD_KP_N_M_RAD
+        self.data.ctrl[self._actuators] = self.data.qpos[self._finger_qadr] + preload
         self._drive(HOLD_KP_N_M_RAD, HOLD_TORQUE_N_M)
 
     def _drive(self, kp: float, torque_n_m: float) -> None:
@@ -108,6 +110,11 @@ class HarvestSim(MujocoSim):
     def finger_angles_rad(self) -> Array:
         """The fingers' hinge angles (what their encoders read), rad: 0 straight ahead, positive closed in."""
         return self.data.qpos[self._finger_qadr].copy()
+
+    @property
+    def finger_torques_n_m(self) -> Array:
+        """What each finger's drive exerts (its motor current tells), N m: positive closing."""
+        return self.data.actuator_force[self._actuators].copy()
 
     @property
     def fingers_settled(self) -> bool:
