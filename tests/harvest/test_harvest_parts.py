@@ -6,8 +6,8 @@ import pytest
 from fruitservo.config import ConfigError, FruitservoConfig, from_dict
 from fruitservo.geometry import invert_T, make_T, transform_point
 from fruitservo.harvest.planner import plan_path, segment_clear
-from fruitservo.harvest.run import tree_for
-from fruitservo.harvest.sequence import camera_looking_x
+from fruitservo.harvest.run import harvest_config, tree_for
+from fruitservo.harvest.sequence import _pose_starts, approach_sigma, camera_looking_x, clear_approach, scan_pose
 from fruitservo.harvest.tree import APPLES, MIN_GAP_M, PULL_OFF_N, RADIUS_M, Bin
 
 
@@ -70,3 +70,41 @@ def test_a_bad_harvest_value_names_its_key():
         from_dict({"harvest": {"pattern": "shake"}})
     with pytest.raises(ConfigError, match="harvest.grip_torque_n_m"):
         from_dict({"harvest": {"grip_torque_n_m": -1.0}})
+
+
+@pytest.mark.parametrize("fruit", [(0.55, -0.15, 0.40), (0.45, -0.30, 0.40), (0.55, 0.30, 0.40)])
+def test_the_viewing_pose_is_one_from_which_the_servo_need_not_damp(jaka, fruit):
+    """Of the arm's joint solutions for a viewing pose (the fruit 0.22 m straight ahead), the one taken is one whose
+    approach keeps off the poses where eq. 16 damps, though another is nearer the arm: from it the servo reaches the
+    fruit without damping once; from the nearer one it damps (where it gives up the orientation, and can swing the
+    camera round the fruit)."""
+    from fruitservo.control.servo import Servo, Status
+    from fruitservo.loop import run_trial
+    from fruitservo.robot.reach import pose_ik
+    from fruitservo.sim.point import PointSensorNoise, PointSim
+    from fruitservo.sim.scenarios import PAPER_START_Q_DEG, start_pose
+
+    cfg, fruit_m = harvest_config(FruitservoConfig()), np.array(fruit)
+    q_scan = scan_pose(jaka, cfg, [start_pose(jaka, cfg, PAPER_START_Q_DEG)])  # the solutions searched as the harvest does
+    R, lim = camera_looking_x(), cfg.limits
+    T_view = make_T(R, fruit_m - 0.22 * R[:, 2])
+    found: list[np.ndarray] = []
+    for start in _pose_starts(jaka, [q_scan])[:40]:
+        q = pose_ik(jaka, cfg.hand_eye.T_ee_cam, T_view, [start], lim.reach_margin_rad, lim.reach_min_sigma,
+                    cfg.singularity.length_scale)
+        if q is not None and not any(np.allclose(q, p, atol=0.01) for p in found):
+            found.append(q)
+    distance = 0.22 - cfg.control.z_star_m
+    damped = [q for q in found if approach_sigma(jaka, cfg, q, T_view, distance) < cfg.singularity.w0]
+    assert damped and len(damped) < len(found)
+
+    def damped_cycles(q_start):
+        sim = PointSim(jaka, cfg, q_start, fruit_m, 0.042, PointSensorNoise(), np.random.default_rng(0))
+        servo = Servo(jaka, cfg)
+        record = run_trial(sim, servo)
+        return servo.status, sum(t.lam > 0.0 for t in record.telemetry)
+
+    chosen = clear_approach(jaka, cfg, damped[0], found, T_view, distance)  # the arm now at a damped one
+    assert approach_sigma(jaka, cfg, chosen, T_view, distance) >= cfg.singularity.w0
+    assert damped_cycles(chosen) == (Status.REACHED, 0)
+    assert damped_cycles(damped[0])[1] > 0

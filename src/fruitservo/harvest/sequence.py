@@ -31,7 +31,7 @@ from py_trees.common import Status as BT
 
 from fruitservo.backends.safety import SafetyLayer
 from fruitservo.config import FruitservoConfig
-from fruitservo.control.dls import dls_joint_velocity
+from fruitservo.control.dls import camera_sigma_min, dls_joint_velocity
 from fruitservo.control.limiter import JointLimiter
 from fruitservo.control.reposition import JointMove, plan_joint_move
 from fruitservo.control.servo import Servo, Status
@@ -60,6 +60,7 @@ CANOPY_DEPTH_M = 0.12  # a sighting's places are held within this of the median 
 VIEW_STANDOFF_MIN_SHARE = 0.7  # a viewing pose comes this share of harvest.view_standoff_m nearer where it must
 SHOULDER_M = np.array([0.0, 0.0, 0.15])  # about where the arm's shoulder is, base frame: the second approach
 VIEW_SOLUTIONS = 6            # joint solutions gathered for a viewing pose, the nearest the present pose taken
+APPROACH_STEP_M = 0.02        # a viewing pose's approach to the goal is checked for singular poses this often
 GRASP_CLEARANCE_M = 0.008  # the grasp's advance leaves at least this between the lens and the fruit
 ADVANCE_GAIN_S = 5.0       # the advance's speed is this times the distance left, 1/s (at most harvest.pull_speed_m_s)
 ADVANCE_DONE_M = 0.001     # and it ends this near its end
@@ -497,8 +498,8 @@ def view_target(cell: HarvestCell) -> Array | None:
     """The apple in hand's viewing pose: on the scan's line of sight to it, looking along it with the scan's roll
     (a finger below, one at each upper side), ``harvest.view_standoff_m`` short of its nearest plausible place (less,
     down to VIEW_STANDOFF_MIN_SHARE of it, where the arm cannot), so that it is straight ahead whatever its size;
-    of the joint solutions found, the nearest the present pose; else the scan pose (the servo then starts from
-    there)."""
+    of the joint solutions found, the nearest the present pose whose approach keeps clear of singular poses
+    (``clear_approach``); else the scan pose (the servo then starts from there)."""
     s, cfg = cell.current, cell.cfg
     if s is None:
         return None
@@ -510,12 +511,44 @@ def view_target(cell: HarvestCell) -> Array | None:
     for axis in (s.ray, s.place_m - SHOULDER_M):
         R = _looking_along(axis, R_scan[:, 0])
         for share in np.linspace(1.0, VIEW_STANDOFF_MIN_SHARE, 3):
-            found = _solutions(cell, make_T(R, s.places_m[0] - share * cfg.harvest.view_standoff_m * R[:, 2]), starts)
+            T_view = make_T(R, s.places_m[0] - share * cfg.harvest.view_standoff_m * R[:, 2])
+            found = _solutions(cell, T_view, starts)
             if found:
-                cell.q_view = min(found, key=lambda q: float(np.max(np.abs(q - cell.q))))
+                ahead = float(np.linalg.norm(s.place_m - T_view[:3, 3])) - cfg.control.z_star_m
+                cell.q_view = clear_approach(cell.arm, cfg, cell.q, found, T_view, ahead)
                 return cell.q_view
     cell.q_view = cell.q_scan
     return cell.q_view
+
+
+def clear_approach(arm: Arm, cfg: FruitservoConfig, q_now: Array, found: list[Array], T_view: Array,
+                   distance_m: float) -> Array:
+    """Of the joint solutions ``found`` for the viewing pose ``T_view``, the nearest ``q_now`` whose approach (the
+    camera straight on ``distance_m`` along its optical axis, to the goal) keeps off the poses where eq. 16 damps
+    (every smallest singular value at least ``singularity.w0``); else the one whose approach comes least near them.
+    Near a singular pose the servo gives up the orientation to keep the image features, and the camera can swing
+    round the fruit rather than towards it: from a viewing pose whose approach crossed the wrist's singularity,
+    the camera swung off a fruit it had straight ahead."""
+    by_distance = sorted(found, key=lambda q: float(np.max(np.abs(q - q_now))))
+    clearance = [approach_sigma(arm, cfg, q, T_view, distance_m) for q in by_distance]
+    return next((q for q, sigma in zip(by_distance, clearance) if sigma >= cfg.singularity.w0),
+                by_distance[int(np.argmax(clearance))])
+
+
+def approach_sigma(arm: Arm, cfg: FruitservoConfig, q_view: Array, T_view: Array, distance_m: float) -> float:
+    """The smallest singular value (eq. 16's s_n) along the camera's straight path from ``T_view`` ``distance_m`` on
+    along its optical axis, the arm's joints followed from ``q_view`` every APPROACH_STEP_M (0 where they cannot
+    follow it inside their limits)."""
+    T_ee_cam, scale = cfg.hand_eye.T_ee_cam, cfg.singularity.length_scale
+    q, lowest = q_view, camera_sigma_min(arm, T_ee_cam[:3, 3], q_view, scale)
+    for d in np.arange(APPROACH_STEP_M, max(distance_m, 0.0) + 1e-9, APPROACH_STEP_M):
+        T = T_view.copy()
+        T[:3, 3] = T_view[:3, 3] + d * T_view[:3, 2]
+        followed = pose_ik(arm, T_ee_cam, T, [q], cfg.limits.joint_margin_rad, 0.0, scale)
+        if followed is None:
+            return 0.0
+        q, lowest = followed, min(lowest, camera_sigma_min(arm, T_ee_cam[:3, 3], followed, scale))
+    return lowest
 
 
 def _looking_along(axis: Array, x_ref: Array) -> Array:
@@ -595,6 +628,12 @@ class ServoTo(_Step):
         return BT.RUNNING
 
 
+def grasp_advance_m(cfg: FruitservoConfig, radius_m: float) -> float:
+    """How much further than the servo's goal the gripper moves onto a fruit of ``radius_m`` before it closes:
+    ``harvest.grasp_advance_m``, less where that would bring the lens within GRASP_CLEARANCE_M of the skin, m."""
+    return max(0.0, min(cfg.harvest.grasp_advance_m, cfg.control.z_star_m - radius_m - GRASP_CLEARANCE_M))
+
+
 def holds_fruit(cell: HarvestCell) -> str | None:
     """'' when the gripper holds a fruit, by what the robot senses: at least ``harvest.min_fingers`` fingers held open
     short of their closed angle by something, and the laser's range to something within the goal depth (a fruit
@@ -619,9 +658,7 @@ class Grasp(_Step):
         cell = self.cell
         self.T0 = cell.devices.T_world_cam.copy()
         self.t0 = math.nan
-        # no nearer than GRASP_CLEARANCE_M between the lens and the fruit, by the servo's estimate of its radius
-        room = cell.cfg.control.z_star_m - cell.servo.fruit_radius_m - GRASP_CLEARANCE_M
-        self.advance_m = max(0.0, min(cell.cfg.harvest.grasp_advance_m, room))
+        self.advance_m = grasp_advance_m(cell.cfg, cell.servo.fruit_radius_m)
         cell.limiter.reset()
 
     def update(self) -> BT:
