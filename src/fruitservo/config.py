@@ -438,8 +438,9 @@ class HarvestParams(_Validated):
 
     scan_xyz_m: tuple[float, float, float] = _p((-0.25, 0.0, 0.40), Range(-10.0, 10.0),
                                                 "camera position of the scan pose, looking along the base's +x, m")
-    bin_xyz_m: tuple[float, float, float] = _p((0.0, -0.45, 0.25), Range(-10.0, 10.0),
-                                               "camera position above the bin for the release, looking down, m")
+    bin_xyz_m: tuple[float, float, float] = _p((0.0, -0.40, 0.32), Range(-10.0, 10.0),
+                                               "camera position of the release pose, looking along the base's +x "
+                                               "with the fruit in the hand z* ahead, over the bin, m")
     grip_torque_n_m: float = _p(0.6, POSITIVE, "torque limit of each finger's actuator, N m (with the finger's "
                                 "70 mm lever to the fruit about 8.5 N of grip per finger)")
     grasp_advance_m: float = _p(0.02, NON_NEGATIVE, "from the servo's goal the gripper moves this much further onto "

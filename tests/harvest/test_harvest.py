@@ -57,7 +57,7 @@ def test_the_grasps_advance_stops_short_of_the_fruit_and_leaves_it_on_its_stem(j
     gaps, attached_at_close = [], []
 
     def watch(cell, _cycle):
-        if cell.phase is Phase.GRASP and cell.sim.fingers_open:
+        if cell.phase is Phase.GRASP and not cell.sim.closing:
             T = cell.devices.T_world_cam
             gaps.append(float((T[:3, :3].T @ (cell.sim.apple_m(0) - T[:3, 3]))[2]) - radius)
             attached_at_close.append(cell.sim.attached(0))
@@ -65,6 +65,40 @@ def test_the_grasps_advance_stops_short_of_the_fruit_and_leaves_it_on_its_stem(j
     harvest(jaka, cfg, tree, on_cycle=watch)
     assert gaps and min(gaps) > 0.003, min(gaps)
     assert all(attached_at_close)
+
+
+@pytest.mark.parametrize("radius_m", [0.034, 0.045])
+def test_the_fingers_open_only_as_wide_as_the_fruit_needs(jaka, cfg, radius_m):
+    """Before they close, the fingers stand open round the fruit by the servo's estimate of its size: clear of its
+    skin, and their tips nearer the optical axis than fully open ones (which reach round it further, into the
+    branches and the trunk behind it): the smaller the fruit, the nearer."""
+    from fruitservo.harvest.scene import FINGER_LENGTH_M, FINGER_OPEN_RAD, FINGER_RIM_M
+    from fruitservo.harvest.world import PRESHAPE_CLEARANCE_M
+
+    tree = _one_apple(cfg)
+    tree = _one_apple(cfg, spec=dataclasses.replace(tree.apples[0].spec, radius_m=radius_m))
+    tree = dataclasses.replace(tree, layout=dataclasses.replace(tree.layout, apples=(tree.apples[0].spec,)))
+    gaps, tips = [], []
+
+    def watch(cell, _cycle):
+        sim = cell.sim
+        if cell.phase is not Phase.GRASP or sim.closing or not sim.fingers_settled:
+            return
+        T = cell.devices.T_world_cam
+        centre = T[:3, :3].T @ (sim.apple_m(0) - T[:3, 3])
+        for name in sim.handles.finger_geoms:
+            g = sim.model.geom(name).id
+            axis, half = sim.data.geom_xmat[g].reshape(3, 3)[:, 2], sim.model.geom_size[g][1]
+            ends = [T[:3, :3].T @ (sim.data.geom_xpos[g] + k * half * axis - T[:3, 3]) for k in (-1.0, 1.0)]
+            a, b = ends
+            t = np.clip((centre - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+            gaps.append(float(np.linalg.norm(centre - (a + t * (b - a)))) - sim.model.geom_size[g][0] - radius_m)
+            tips.append(float(np.hypot(*max(ends, key=lambda e: e[2])[:2])))
+
+    harvest(jaka, cfg, tree, on_cycle=watch)
+    open_tip = FINGER_RIM_M + FINGER_LENGTH_M * np.sin(-FINGER_OPEN_RAD)
+    assert gaps and min(gaps) > 0.4 * PRESHAPE_CLEARANCE_M, min(gaps)
+    assert max(tips) < open_tip - (0.015 if radius_m < 0.04 else 0.005), (max(tips), open_tip)
 
 
 def test_locked_fingers_keep_the_squeeze_they_closed_with(jaka, cfg):

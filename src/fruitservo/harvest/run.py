@@ -14,7 +14,7 @@ from fruitservo.harvest.scene import build_harvest_scene
 from fruitservo.harvest.sequence import (
     AppleRecord, HarvestCell, Outcome, bin_pose, camera_looking_x, goal_unreachable, run_harvest_tree, scan_pose,
 )
-from fruitservo.harvest.tree import Tree, bin_below, draw_tree
+from fruitservo.harvest.tree import Tree, bin_under_fruit, draw_tree
 from fruitservo.harvest.world import Collision, HarvestSim
 from fruitservo.loop import Cycle
 from fruitservo.robot.arm import Arm
@@ -44,7 +44,7 @@ class HarvestResult:
 def tree_for(cfg: FruitservoConfig, seed: int, n_apples: int | None = None) -> Tree:
     """The seeded tree in front of the configured scan pose, the bin under the release pose."""
     T_scan = make_T(camera_looking_x(), np.array(cfg.harvest.scan_xyz_m))
-    return draw_tree(seed, T_scan, bin_below(cfg.harvest.bin_xyz_m, cfg.control.z_star_m), cfg.camera.f_px,
+    return draw_tree(seed, T_scan, bin_under_fruit(cfg.harvest.bin_xyz_m, cfg.control.z_star_m), cfg.camera.f_px,
                      (cfg.camera.width_px, cfg.camera.height_px), n_apples)
 
 
@@ -64,7 +64,7 @@ def harvest(arm: Arm, cfg: FruitservoConfig, tree: Tree, on_cycle: Callable[[Har
     q_bin = bin_pose(arm, cfg, q_scan)
     if q_bin is None:
         raise HarvestSetupError(f"no joint angles put the camera at harvest.bin_xyz_m = {list(cfg.harvest.bin_xyz_m)} "
-                                "looking down")
+                                "looking along +x")
     spec, handles = build_harvest_scene(arm.urdf_path, arm.ee_frame, cfg, tree)
     sim = HarvestSim(spec.compile(), handles, cfg, q_scan, tree, SIM_LASER, np.random.default_rng([tree.seed, 1]))
     try:

@@ -40,6 +40,7 @@ GRIP, OBSTACLE, FRUIT = 1, 2, 4
 FINGER_ANGLES_RAD = (-math.pi / 6, math.pi / 2, 7 * math.pi / 6)  # about the optical axis (image x right, y
 # down): upper right, below and upper left of the lens, 120 deg apart, none straight above it
 FINGER_LENGTH_M = 0.10
+FINGER_PAD_M = 0.008          # the rubber pad's radius (a capsule round the finger's axis)
 FINGER_RIM_M = 0.055          # the hinges' distance from the optical axis
 FINGER_OPEN_RAD = -0.25       # finger angle when open (negative: outwards): the tips 80 mm off the axis, at the
                               # image's corners
@@ -82,7 +83,7 @@ def _add_gripper(flange: mujoco.MjsBody, cfg: FruitservoConfig, grip_torque_n_m:
                          range=[FINGER_OPEN_RAD - 0.05, FINGER_CLOSED_RAD + 0.05], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
                          damping=0.05, armature=1e-4, ref=0.0)
         geom = finger.add_geom(name=f"finger{k}_pad", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                               fromto=[0, 0, 0, 0, 0, FINGER_LENGTH_M], size=[0.008, 0, 0], rgba=[0.15, 0.35, 0.75, 1.0],
+                               fromto=[0, 0, 0, 0, 0, FINGER_LENGTH_M], size=[FINGER_PAD_M, 0, 0], rgba=[0.15, 0.35, 0.75, 1.0],
                                friction=[SKIN_FRICTION, 0.005, 0.0001], condim=4, density=600)
         _set_collision(geom, GRIP | OBSTACLE, 0)
         actuator = spec.add_actuator(name=f"finger{k}_motor", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)

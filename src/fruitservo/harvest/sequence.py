@@ -134,11 +134,6 @@ def camera_looking_x() -> Array:
     return np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
 
-def camera_looking_down() -> Array:
-    """Rotation of a camera looking straight down, image x to -y."""
-    return np.column_stack([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
 def _pose_starts(arm: Arm, near: list[Array]) -> list[Array]:
     """``near`` and seeded perturbations of each (the same arm configuration first), then seeded starts over the
     whole joint range: the same list every run."""
@@ -167,9 +162,11 @@ def scan_pose(arm: Arm, cfg: FruitservoConfig, starts: list[Array] | None = None
 
 
 def bin_pose(arm: Arm, cfg: FruitservoConfig, q_from: Array) -> Array | None:
-    """Joint angles of the release pose (``harvest.bin_xyz_m``, looking down) nearest ``q_from`` (the largest joint
-    change smallest, so that the moves between the tree and the bin are short), or None."""
-    T = make_T(camera_looking_down(), np.array(cfg.harvest.bin_xyz_m))
+    """Joint angles of the release pose (``harvest.bin_xyz_m``, looking along +x as the scan pose does: the fruit in
+    the hand over the bin, held as it was picked) nearest ``q_from`` (the largest joint change smallest, so that the
+    moves between the tree and the bin are short), or None. (A release pose looking down turns the fruit in the
+    fingers on the way, its weight drawing it towards their tips, and out.)"""
+    T = make_T(camera_looking_x(), np.array(cfg.harvest.bin_xyz_m))
     found = [q for start in _pose_starts(arm, [q_from])
              if (q := pose_ik(arm, cfg.hand_eye.T_ee_cam, T, [start], POSE_MARGIN_RAD, POSE_MIN_SIGMA,
                               cfg.singularity.length_scale)) is not None]
@@ -634,6 +631,14 @@ def grasp_advance_m(cfg: FruitservoConfig, radius_m: float) -> float:
     return max(0.0, min(cfg.harvest.grasp_advance_m, cfg.control.z_star_m - radius_m - GRASP_CLEARANCE_M))
 
 
+def preshape(cell: HarvestCell) -> None:
+    """The fingers opened only as wide as the fruit in hand needs where they will close on it (by the servo's
+    estimate of its radius), before the grasp's advance: they reach round it into the branches and the trunk
+    behind it less far, and close on it from nearer."""
+    radius = cell.servo.fruit_radius_m
+    cell.sim.preshape(radius, cell.cfg.control.z_star_m - grasp_advance_m(cell.cfg, radius))
+
+
 def holds_fruit(cell: HarvestCell) -> str | None:
     """'' when the gripper holds a fruit, by what the robot senses: at least ``harvest.min_fingers`` fingers held open
     short of their closed angle by something, and the laser's range to something within the goal depth (a fruit
@@ -659,6 +664,7 @@ class Grasp(_Step):
         self.T0 = cell.devices.T_world_cam.copy()
         self.t0 = math.nan
         self.advance_m = grasp_advance_m(cell.cfg, cell.servo.fruit_radius_m)
+        preshape(cell)  # not during the servo: fingers standing in the view lost 8 more apples from it on twenty trees
         cell.limiter.reset()
 
     def update(self) -> BT:

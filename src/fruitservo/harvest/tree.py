@@ -39,7 +39,7 @@ OCCLUDED_SHARE = 0.3           # about this share of the apples get a leaf partl
 BIN_HALF_M = (0.13, 0.13)      # the bin's inner half sizes along x, y
 BIN_HEIGHT_M = 0.15
 BIN_PAD_M = 0.02               # the padded floor's thickness
-DROP_M = 0.12                  # the release leaves the fruit's centre this far above the bin's rim
+DROP_M = 0.12                  # the release leaves the lowest point of the largest fruit this far above the bin's rim
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,10 +77,12 @@ class Tree:
     branches: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = ()  # capsule ends, m
 
 
-def bin_below(camera_xyz_m: tuple[float, float, float], z_star_m: float, apple_radius_m: float = RADIUS_M[3]) -> Bin:
-    """The bin under the release pose's camera, its rim ``DROP_M`` below a fruit held at the goal depth ``z_star_m``."""
+def bin_under_fruit(camera_xyz_m: tuple[float, float, float], z_star_m: float,
+                    apple_radius_m: float = RADIUS_M[3]) -> Bin:
+    """The bin under the fruit that the release pose's camera (looking along the base's +x) holds at the goal depth
+    ``z_star_m`` ahead of it, its rim ``DROP_M`` below the lowest point of a fruit of ``apple_radius_m``."""
     x, y, z = camera_xyz_m
-    return Bin((x, y, max(0.0, z - z_star_m - apple_radius_m - DROP_M - BIN_HEIGHT_M)))
+    return Bin((x + z_star_m, y, max(0.0, z - apple_radius_m - DROP_M - BIN_HEIGHT_M)))
 
 
 def _xyz(p: Array) -> tuple[float, float, float]:

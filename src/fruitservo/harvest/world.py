@@ -13,6 +13,7 @@ After each physics step it reads:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco  # fruitservo.sim (imported first, as this module's package's dependency) chose the GL backend
@@ -20,7 +21,9 @@ import numpy as np
 
 from fruitservo.config import FruitservoConfig
 from fruitservo.geometry import Array
-from fruitservo.harvest.scene import FINGER_CLOSED_RAD, FINGER_KP_N_M_RAD, FINGER_OPEN_RAD, OBSTACLE, HarvestHandles
+from fruitservo.harvest.scene import (
+    FINGER_CLOSED_RAD, FINGER_KP_N_M_RAD, FINGER_OPEN_RAD, FINGER_PAD_M, FINGER_RIM_M, OBSTACLE, HarvestHandles,
+)
 from fruitservo.harvest.tree import DETACH_LEVER_M, Tree
 from fruitservo.sim.sensors import LaserNoise
 from fruitservo.sim.world import MujocoSim
@@ -29,6 +32,7 @@ SETTLED_RAD_S = 0.05  # fingers slower than this have closed (on the fruit, or o
 NOISE_FRAMES = 8  # the camera's sensor noise: one of these patterns of 0/1 levels on each frame
 HOLD_TORQUE_N_M = 2.0   # what a locked finger's drive holds before it gives
 HOLD_KP_N_M_RAD = 30.0  # and how stiffly
+PRESHAPE_CLEARANCE_M = 0.01  # a preshaped finger's pad passes this far outside the fruit's skin
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,6 +74,7 @@ class HarvestSim(MujocoSim):
         self._touched_pairs: set[tuple[int, int]] = set()
         self.data.qpos[self._finger_qadr] = FINGER_OPEN_RAD
         self.data.ctrl[self._actuators] = FINGER_OPEN_RAD
+        self.closing = False  # whether the fingers were last told to close on the fruit
         mujoco.mj_forward(model, self.data)
         self._scratch = mujoco.MjData(model)
         self._noise: Array | None = None
@@ -91,6 +96,16 @@ class HarvestSim(MujocoSim):
         """Close the fingers (each pressing with at most ``harvest.grip_torque_n_m``) or open them."""
         self._drive(FINGER_KP_N_M_RAD, self._grip_torque)
         self.data.ctrl[self._actuators] = FINGER_CLOSED_RAD if close else FINGER_OPEN_RAD
+        self.closing = close
+
+    def preshape(self, radius_m: float, depth_m: float) -> None:
+        """Open the fingers only as wide as a fruit of ``radius_m`` whose centre lies ``depth_m`` ahead of their
+        hinges needs, their pads PRESHAPE_CLEARANCE_M outside its skin there (never wider than open): the tips
+        spread no wider than the fruit asks, and reach round it less far into the branches and the trunk."""
+        room = FINGER_RIM_M - FINGER_PAD_M - radius_m - PRESHAPE_CLEARANCE_M  # a finger at angle t passes rim - d tan t
+        self._drive(FINGER_KP_N_M_RAD, self._grip_torque)
+        self.data.ctrl[self._actuators] = float(np.clip(math.atan2(room, depth_m), FINGER_OPEN_RAD, FINGER_CLOSED_RAD))
+        self.closing = False
 
     def lock_fingers(self) -> None:
         """Hold the fingers where they closed, as a non-backdrivable drive (a worm or lead screw) does: the squeeze
