@@ -281,8 +281,9 @@ class Progress:
         left = (self.total - self.done) / rate if rate > 0 else math.nan
         filled = int(30 * self.done / max(self.total, 1))
         end = "\n" if self.done == self.total or not tty else ""
+        pace = f"{rate:.1f}/s" if not rate < 1.0 else f"{1.0 / rate:.0f} s each"  # a tree takes a minute
         sys.stderr.write(f"{chr(13) if tty else ''}[{'#' * filled}{'-' * (30 - filled)}] {self.done}/{self.total} trials, "
-                         f"{rate:.1f}/s, {left:.0f} s left   {end}")
+                         f"{pace}, {left:.0f} s left   {end}")
         sys.stderr.flush()
 
 
