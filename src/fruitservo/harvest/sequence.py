@@ -495,8 +495,9 @@ def view_target(cell: HarvestCell) -> Array | None:
     """The apple in hand's viewing pose: on the scan's line of sight to it, looking along it with the scan's roll
     (a finger below, one at each upper side), ``harvest.view_standoff_m`` short of its nearest plausible place (less,
     down to VIEW_STANDOFF_MIN_SHARE of it, where the arm cannot), so that it is straight ahead whatever its size;
-    of the joint solutions found, the nearest the present pose whose approach keeps clear of singular poses
-    (``clear_approach``); else the scan pose (the servo then starts from there)."""
+    of the joint solutions found that touch nothing (the tree, the bin, other apples), the nearest the present pose
+    whose approach keeps clear of singular poses (``clear_approach``); else the scan pose (the servo then starts
+    from there)."""
     s, cfg = cell.current, cell.cfg
     if s is None:
         return None
@@ -509,7 +510,8 @@ def view_target(cell: HarvestCell) -> Array | None:
         R = _looking_along(axis, R_scan[:, 0])
         for share in np.linspace(1.0, VIEW_STANDOFF_MIN_SHARE, 3):
             T_view = make_T(R, s.places_m[0] - share * cfg.harvest.view_standoff_m * R[:, 2])
-            found = _solutions(cell, T_view, starts)
+            touching = cell.sim.contacts_at(cell.q)  # what the arm touches now it may go on touching
+            found = [q for q in _solutions(cell, T_view, starts) if not cell.sim.contacts_at(q) - touching]
             if found:
                 ahead = float(np.linalg.norm(s.place_m - T_view[:3, 3])) - cfg.control.z_star_m
                 cell.q_view = clear_approach(cell.arm, cfg, cell.q, found, T_view, ahead)
