@@ -13,6 +13,7 @@ After each physics step it reads:
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -33,6 +34,8 @@ NOISE_FRAMES = 8  # the camera's sensor noise: one of these patterns of 0/1 leve
 HOLD_TORQUE_N_M = 2.0   # what a locked finger's drive holds before it gives
 HOLD_KP_N_M_RAD = 30.0  # and how stiffly
 PRESHAPE_CLEARANCE_M = 0.01  # a preshaped finger's pad passes this far outside the fruit's skin
+PLAN_CLEARANCE_M = 0.01  # a planned pose counts as touching the tree or the bin this near them (the arm, a period
+                         # late and jerk-limited, follows its planned joint line only to within a few millimetres)
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,7 +79,9 @@ class HarvestSim(MujocoSim):
         self.data.ctrl[self._actuators] = FINGER_OPEN_RAD
         self.closing = False  # whether the fingers were last told to close on the fruit
         mujoco.mj_forward(model, self.data)
-        self._scratch = mujoco.MjData(model)
+        self._plan_model = copy.deepcopy(model)  # the planning checks' model: obstacles PLAN_CLEARANCE_M thicker
+        self._plan_model.geom_margin[sorted(self._obstacles)] = PLAN_CLEARANCE_M
+        self._scratch = mujoco.MjData(self._plan_model)
         self._noise: Array | None = None
         self._frames = 0
         if render:  # the first frame shows the fingers open
@@ -166,9 +171,9 @@ class HarvestSim(MujocoSim):
     # --- planning help --------------------------------------------------------------------------
     def contacts_at(self, q_rad: Array, holding: int | None = None) -> set[str]:
         """What the arm or the gripper would touch at the arm pose ``q_rad``, the rest of the scene as it is now:
-        obstacles (branches, trunk, bin) with any part, apples (other than ``holding``, the one in the hand) with
-        the gripper; each as 'part with what'."""
-        m, s = self.model, self._scratch
+        obstacles (branches, trunk, bin) with any part, or nearer them than PLAN_CLEARANCE_M, apples (other than
+        ``holding``, the one in the hand) with the gripper; each as 'part with what'."""
+        m, s = self._plan_model, self._scratch
         s.qpos[:] = self.data.qpos
         s.qpos[self._qadr] = q_rad
         mujoco.mj_kinematics(m, s)
