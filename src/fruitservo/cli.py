@@ -15,6 +15,7 @@ import numpy as np
 from fruitservo.config import (
     FIT_METHODS, METHODS, ConfigError, FruitservoConfig, PerceptionParams, describe, from_dict, load_config, to_dict,
 )
+from fruitservo.experiments.campaign import TREE  # the harvest of whole trees (the module needs no Pinocchio)
 from fruitservo.robot import DEFAULT_ARM
 
 if TYPE_CHECKING:
@@ -26,7 +27,6 @@ if TYPE_CHECKING:
 
 # the names of sim.scenarios.SIM_SCENARIOS, kept here so that the CLI starts without Pinocchio
 SCENARIOS = ("paper-nonsingular", "paper-singular", "disturbed", "orchard", "wide")
-TREE = "tree"  # experiments.campaign.TREE: the harvest of whole trees
 
 
 def _config_with_method(path: str | None, method: str | None, detector: str | None = None) -> FruitservoConfig:
