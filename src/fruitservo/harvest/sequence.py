@@ -504,13 +504,13 @@ def view_target(cell: HarvestCell) -> Array | None:
     T_ee_cam = cfg.hand_eye.T_ee_cam
     R_scan = (cell.arm.T_base_ee(cell.q_scan) @ T_ee_cam)[:3, :3]
     starts = _pose_starts(cell.arm, [cell.q, cell.q_scan])
+    touching = cell.sim.contacts_at(cell.q)  # what the arm touches now it may go on touching
     # along the scan's line of sight first (the apple straight ahead whatever its size), else along the line
     # from the arm's shoulder (a pose the arm reaches more easily); either way short of its nearest place
     for axis in (s.ray, s.place_m - SHOULDER_M):
         R = _looking_along(axis, R_scan[:, 0])
         for share in np.linspace(1.0, VIEW_STANDOFF_MIN_SHARE, 3):
             T_view = make_T(R, s.places_m[0] - share * cfg.harvest.view_standoff_m * R[:, 2])
-            touching = cell.sim.contacts_at(cell.q)  # what the arm touches now it may go on touching
             found = [q for q in _solutions(cell, T_view, starts) if not cell.sim.contacts_at(q) - touching]
             if found:
                 ahead = float(np.linalg.norm(s.place_m - T_view[:3, 3])) - cfg.control.z_star_m
@@ -633,14 +633,6 @@ def grasp_advance_m(cfg: FruitservoConfig, radius_m: float) -> float:
     return max(0.0, min(cfg.harvest.grasp_advance_m, cfg.control.z_star_m - radius_m - GRASP_CLEARANCE_M))
 
 
-def preshape(cell: HarvestCell) -> None:
-    """The fingers opened only as wide as the fruit in hand needs where they will close on it (by the servo's
-    estimate of its radius), before the grasp's advance: they reach round it into the branches and the trunk
-    behind it less far, and close on it from nearer."""
-    radius = cell.servo.fruit_radius_m
-    cell.sim.preshape(radius, cell.cfg.control.z_star_m - grasp_advance_m(cell.cfg, radius))
-
-
 def holds_fruit(cell: HarvestCell) -> str | None:
     """'' when the gripper holds a fruit, by what the robot senses: at least ``harvest.min_fingers`` fingers held open
     short of their closed angle by something, and the laser's range to something within the goal depth (a fruit
@@ -665,8 +657,11 @@ class Grasp(_Step):
         cell = self.cell
         self.T0 = cell.devices.T_world_cam.copy()
         self.t0 = math.nan
-        self.advance_m = grasp_advance_m(cell.cfg, cell.servo.fruit_radius_m)
-        preshape(cell)  # not during the servo: fingers standing in the view lost 8 more apples from it on twenty trees
+        radius = cell.servo.fruit_radius_m
+        self.advance_m = grasp_advance_m(cell.cfg, radius)
+        # the fingers opened only as wide as the fruit needs where they will close on it, so that they reach round it
+        # less far into the branches and close from nearer; not during the servo, where they would stand in the view
+        cell.sim.preshape(radius, cell.cfg.control.z_star_m - self.advance_m)
         cell.limiter.reset()
 
     def update(self) -> BT:
