@@ -1,5 +1,7 @@
 """The harvest's parts on their own: seeded trees, the bin, the joint-path planner, its configuration."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -7,8 +9,12 @@ from fruitservo.config import ConfigError, FruitservoConfig, from_dict
 from fruitservo.geometry import invert_T, make_T, transform_point
 from fruitservo.harvest.planner import plan_path, segment_clear
 from fruitservo.harvest.run import harvest_config, tree_for
-from fruitservo.harvest.sequence import _pose_starts, approach_sigma, camera_looking_x, clear_approach, scan_pose
+from fruitservo.harvest.sequence import (
+    BACK_OFF_M, _pose_starts, approach_sigma, backed_off, camera_looking_x, clear_approach, scan_pose,
+)
 from fruitservo.harvest.tree import APPLES, MIN_GAP_M, PULL_OFF_N, RADIUS_M, Bin
+from fruitservo.robot.reach import pose_ik
+from fruitservo.sim.scenarios import PAPER_START_Q_DEG, start_pose
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -65,6 +71,29 @@ def test_planner_refuses_a_goal_inside_an_obstacle():
     assert plan_path(np.array([-0.5, 0.5]), np.array([0.0, 0.5]), _walled, np.full(2, -1.0), np.full(2, 1.0), 0.2) is None
 
 
+def test_a_move_wedged_against_the_scene_first_backs_out_along_the_optical_axis(jaka):
+    """A gripper that touches the tree backs out the way it came in, its orientation kept; not when the way back
+    is blocked too."""
+    cfg = harvest_config(FruitservoConfig())
+    T_ee_cam = cfg.hand_eye.T_ee_cam
+
+    def camera(q_rad):
+        return jaka.T_base_ee(q_rad) @ T_ee_cam
+
+    q_start = start_pose(jaka, cfg, PAPER_START_Q_DEG)
+    T_in = camera(q_start)
+    T_in[:3, 3] += BACK_OFF_M * T_in[:3, 2]  # the gripper moved in along its axis from the start pose
+    q = pose_ik(jaka, T_ee_cam, T_in, [q_start], 0.0, 0.0, cfg.singularity.length_scale)
+
+    cell = SimpleNamespace(arm=jaka, cfg=cfg, q=q)
+    q_back = backed_off(cell, lambda _q: True)
+    T0, T1 = camera(q), camera(q_back)
+    assert np.allclose(T1[:3, :3], T0[:3, :3], atol=1e-3)
+    assert np.linalg.norm(T1[:3, 3] - (T0[:3, 3] - BACK_OFF_M * T0[:3, 2])) < 1e-3
+    blocked_behind = lambda q_rad: float((camera(q_rad)[:3, 3] - T0[:3, 3]) @ T0[:3, 2]) > -0.5 * BACK_OFF_M  # noqa: E731
+    assert backed_off(cell, blocked_behind) is None
+
+
 def test_a_bad_harvest_value_names_its_key():
     with pytest.raises(ConfigError, match="harvest.pattern"):
         from_dict({"harvest": {"pattern": "shake"}})
@@ -80,9 +109,7 @@ def test_the_viewing_pose_is_one_from_which_the_servo_need_not_damp(jaka, fruit)
     camera round the fruit)."""
     from fruitservo.control.servo import Servo, Status
     from fruitservo.loop import run_trial
-    from fruitservo.robot.reach import pose_ik
     from fruitservo.sim.point import PointSensorNoise, PointSim
-    from fruitservo.sim.scenarios import PAPER_START_Q_DEG, start_pose
 
     cfg, fruit_m = harvest_config(FruitservoConfig()), np.array(fruit)
     q_scan = scan_pose(jaka, cfg, [start_pose(jaka, cfg, PAPER_START_Q_DEG)])  # the solutions searched as the harvest does

@@ -37,7 +37,7 @@ from fruitservo.control.reposition import JointMove, plan_joint_move
 from fruitservo.control.servo import Servo, Status
 from fruitservo.estimation.depth import radius_depth
 from fruitservo.geometry import Array, distance_to_segment, invert_T, make_T, transform_point
-from fruitservo.harvest.planner import plan_path
+from fruitservo.harvest.planner import plan_path, segment_clear
 from fruitservo.harvest.scene import FINGER_CLOSED_RAD
 from fruitservo.harvest.world import HarvestSim
 from fruitservo.loop import Cycle, PickLoop, device_cycle
@@ -64,6 +64,7 @@ APPROACH_STEP_M = 0.02        # a viewing pose's approach to the goal is checked
 GRASP_CLEARANCE_M = 0.008  # the grasp's advance leaves at least this between the lens and the fruit
 ADVANCE_GAIN_S = 5.0       # the advance's speed is this times the distance left, 1/s (at most harvest.pull_speed_m_s)
 ADVANCE_DONE_M = 0.001     # and it ends this near its end
+BACK_OFF_M = 0.08  # a move that starts wedged against the scene first backs the camera this far out along its axis
 LASER_WAIT_S = 0.2  # a grasp check waits this long for a laser reading before it takes none as nothing in the beam
 
 
@@ -453,7 +454,12 @@ class MoveTo(_Step):
         def valid(q: Array) -> bool:
             return in_box(q) and not (cell.sim.contacts_at(q, holding) - touching)
 
-        path = plan_path(cell.q, goal, valid, lim.q_min_rad + margin, lim.q_max_rad - margin, cell.cfg.harvest.plan_time_s)
+        lo, hi, plan_s = lim.q_min_rad + margin, lim.q_max_rad - margin, cell.cfg.harvest.plan_time_s
+        path = plan_path(cell.q, goal, valid, lo, hi, plan_s)
+        if path is None and touching:  # wedged against the scene: back out the way the gripper came in, then plan
+            q_back = backed_off(cell, valid)
+            rest = None if q_back is None else plan_path(q_back, goal, valid, lo, hi, plan_s)
+            path = None if rest is None else [q_back, *rest]
         if path is not None:
             self.legs = path
         elif not in_box(goal):
@@ -482,6 +488,17 @@ class MoveTo(_Step):
             return BT.RUNNING
         cell.follow(self.move)
         return BT.RUNNING
+
+
+def backed_off(cell: HarvestCell, valid: Callable[[Array], bool]) -> Array | None:
+    """Joint angles with the camera BACK_OFF_M straight back along its optical axis, the way the servo and the grasp
+    came in, reached from the present pose by a straight joint path of valid poses; None if there is none."""
+    cfg = cell.cfg
+    T = cell.arm.T_base_ee(cell.q) @ cfg.hand_eye.T_ee_cam
+    T[:3, 3] -= BACK_OFF_M * T[:3, 2]
+    q = pose_ik(cell.arm, cfg.hand_eye.T_ee_cam, T, [cell.q], cfg.limits.joint_margin_rad, 0.0,
+                cfg.singularity.length_scale)
+    return q if q is not None and segment_clear(cell.q, q, valid) else None
 
 
 def _plan(cell: HarvestCell, q_from: Array, q_to: Array, share: float = 1.0) -> JointMove | None:
