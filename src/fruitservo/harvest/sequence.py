@@ -459,7 +459,7 @@ class MoveTo(_Step):
         if path is None and touching:  # wedged against the scene: back out the way the gripper came in, then plan
             q_back = backed_off(cell, valid)
             rest = None if q_back is None else plan_path(q_back, goal, valid, lo, hi, plan_s)
-            path = None if rest is None else [q_back, *rest]
+            path = None if q_back is None or rest is None else [q_back, *rest]
         if path is not None:
             self.legs = path
         elif not in_box(goal):
