@@ -240,6 +240,9 @@ class LimitParams(_Validated):
                                   "publishes speeds only: full acceleration within one 40 ms cycle)")
     joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
     lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
+    hidden_by_arm_s: float = _p(1.0, NON_NEGATIVE, "while the arm model says the arm's own links hide the fruit, the "
+                                "servo goes on towards where it was last seen for at most this long, s (0: it slows "
+                                "down and stops as for any lost view)")
     max_dropped_inputs: int = _p(5, Range(0, 1000), "inputs refused in a row (a stamp not after the last, a malformed "
                                  "joint vector) before a sensor fault; each one keeps the last command")
     max_duration_s: float = _p(15.0, POSITIVE, "a servo run longer than this times out, s")

@@ -253,6 +253,9 @@ class Servo:
         if seen is None or not seen.ok:
             if self._fills_image(t_s):
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
+            if self._hidden_by_arm(t_s, q, T_base_cam):
+                beam_clear = self._beam_clear(q, T_base_cam)
+                return self._servo(None, laser_range_m if beam_clear else None, t_s, q, T_base_cam, J, hidden=True)
             return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
         if self._reach is None and self.cfg.limits.reach_check:
             refusal = self._first_sighting(seen, q, T_base_cam)
@@ -462,19 +465,46 @@ class Servo:
                 and self._fruit_base_m is not None
                 and cam.f_px * self.fruit_radius_m / z >= 0.45 * min(cam.width_px, cam.height_px))
 
+    def _hidden_by_arm(self, t_s: float, q: Array, T_base_cam: Array) -> bool:
+        """Seen within ``limits.hidden_by_arm_s``, and now, by the arm model, behind one of the arm's own links: the
+        line from the camera to the near side of the fruit's dead-reckoned place crosses one (a perception gap the
+        arm itself causes, and one its motion ends)."""
+        fruit = self._fruit_base_m
+        if fruit is None or t_s - self._sup.t_last_seen_s > self.cfg.limits.hidden_by_arm_s:
+            return False
+        camera = T_base_cam[:3, 3]
+        if float(T_base_cam[:3, 2] @ (fruit - camera)) <= self.fruit_radius_m:  # not ahead of the lens
+            return False
+        sight = fruit - camera
+        near = fruit - self.fruit_radius_m * sight / float(np.linalg.norm(sight))
+        return self.arm.sight_blocked(q, camera, near) is not None
+
+    def _beam_clear(self, q: Array, T_base_cam: Array) -> bool:
+        """Whether, by the arm model, the laser's beam reaches the fruit's dead-reckoned depth past the arm's own
+        links (a range from a link in the beam is no range to the fruit)."""
+        assert self._fruit_base_m is not None
+        R, camera = T_base_cam[:3, :3], T_base_cam[:3, 3]
+        ox, oy = self.cfg.depth.laser_offset_m
+        origin = camera + R @ np.array([ox, oy, 0.0])
+        depth = float(R[:, 2] @ (self._fruit_base_m - camera)) - self.fruit_radius_m
+        return self.arm.sight_blocked(q, origin, origin + depth * R[:, 2]) is None
+
     def _servo(
-        self, obs: ObservationCheck | None, laser_range_m: object, t_s: float, q: Array, T_base_cam: Array, J: Array
+        self, obs: ObservationCheck | None, laser_range_m: object, t_s: float, q: Array, T_base_cam: Array, J: Array,
+        hidden: bool = False,
     ) -> tuple[Array, Telemetry]:
-        """The law of one cycle. Without an observation (the fruit fills the image) the laser carries
-        the last stretch, as in the paper, and the fruit's lateral place is dead-reckoned from the
-        camera's own motion (translation and rotation) since it was last seen."""
+        """The law of one cycle. Without an observation the fruit's place is dead-reckoned from the camera's
+        own motion (translation and rotation) since it was last seen: where the fruit fills the image the laser
+        carries the last stretch, as in the paper, for the depth; where the arm's own links hide it (``hidden``),
+        the dead-reckoned place gives the depth as well and the stages go on as with an image."""
         cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
         if obs is None:
-            z_now = self._laser.depth_m(t_s, dep.laser_timeout_s)
-            assert self._fruit_base_m is not None and z_now is not None  # _fills_image checked both
+            assert self._fruit_base_m is not None  # _fills_image and _hidden_by_arm checked it
             fruit_cam = T_base_cam[:3, :3].T @ (self._fruit_base_m - T_base_cam[:3, 3])
+            z_now = float(fruit_cam[2]) if hidden else self._laser.depth_m(t_s, dep.laser_timeout_s)
+            assert z_now is not None  # _fills_image checked it
             du, dv = cam.f_px * fruit_cam[:2] / z_now
-            r_px = z_radius = NAN
+            r_px, z_radius = NAN, z_now if hidden else NAN
         else:
             du, dv, r_px = obs.u_px - cam.u0_px, obs.v_px - cam.v0_px, obs.r_px
         e = image_error(du, dv)
@@ -491,7 +521,9 @@ class Servo:
         lead = ctl.actuation_delay_cycles * self._dt_s * float((R_base_cam.T @ v_base_now)[2])
         z_filtered = self._laser.depth_m(t_s, dep.laser_timeout_s)
         z_laser = None if z_filtered is None else z_filtered - lead
-        stage_e = e if obs is not None else 0.0  # without an image only the laser depth exists: approach stage
+        if z_laser is None and hidden:  # no laser past the arm's links either: the dead-reckoned depth stands in
+            z_laser = z_radius - lead
+        stage_e = e if obs is not None or hidden else 0.0  # the fruit filling the image: approach stage
         plan = plan_depth_and_speed(
             self.method, stage_e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
         )
@@ -527,7 +559,8 @@ class Servo:
             g = finishing_gain(v_z, plan.z_m, ctl.z_star_m, ctl.finish_gain_max_s)
             kp = (max(kp[0], g), max(kp[1], g), kp[2])
         v_cam = pd_camera_velocity(error, rate, plan.z_m, v_z, cam.f_px, kp, ctl.kd, du, dv)
-        detail = "" if obs is not None else "fruit fills the image: laser depth, dead-reckoned lateral place"
+        detail = ("" if obs is not None else "hidden by the arm's own links: dead-reckoned place" if hidden
+                  else "fruit fills the image: laser depth, dead-reckoned lateral place")
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
         sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
         qd_wanted = sol.qd_rad_s
