@@ -70,3 +70,23 @@ def test_retake_steps_again_from_where_the_last_step_started():
     again = limiter.retake(np.full(6, -1.0), DT)
     assert np.array_equal(again, fresh.step(np.full(6, -1.0), DT))
     assert np.array_equal(limiter.state.qdd_rad_s2, fresh.state.qdd_rad_s2)
+
+
+def test_stopping_travel_is_always_that_of_the_present_command():
+    """Asked again after a step, an undo or a retake, the travel is the present command's (it is kept between asks),
+    the same as a limiter that never asked before."""
+    rng = np.random.default_rng(7)
+    limiter = JointLimiter(QD_MAX, ACCEL, JERK)
+    for k in range(40):
+        wanted = rng.uniform(-3, 3, 6)
+        limiter.stopping_travel()
+        limiter.step(wanted, DT)
+        moved = limiter.stopping_travel()
+        if k % 3 == 1:
+            limiter.undo()
+        elif k % 3 == 2:
+            limiter.retake(0.5 * wanted, DT)
+        fresh = JointLimiter(QD_MAX, ACCEL, JERK)
+        fresh.state = limiter.state
+        assert np.array_equal(limiter.stopping_travel(), fresh.stopping_travel())
+        assert k % 3 != 0 or np.array_equal(limiter.stopping_travel(), moved)

@@ -21,6 +21,8 @@ MIN_RADIUS_PX = 1.0  # a fruit imaged smaller than this is no target to servo to
 
 def real_number(x: object) -> float | None:
     """``x`` as a finite float if it is a real number (int, float or a NumPy real scalar, not a bool), else ``None``."""
+    if type(x) is float:  # the common case, without the abstract-class check's cost
+        return x if math.isfinite(x) else None
     if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
         return None
     try:

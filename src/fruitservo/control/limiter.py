@@ -49,6 +49,7 @@ class JointLimiter:
         self._input.max_acceleration = [accel_rad_s2] * n
         self._input.max_jerk = [jerk_rad_s3] * n
         self._input.target_acceleration = [0.0] * n
+        self._travel: tuple[CommandState, Array] | None = None
         self.reset()
 
     @property
@@ -88,14 +89,19 @@ class JointLimiter:
         return self.qd_rad_s
 
     def stopping_travel(self) -> Array:
-        """How far each joint still travels when braking starts now, rad (signed)."""
-        if not np.any(self.state.qd_rad_s) and not np.any(self.state.qdd_rad_s2):
-            return np.zeros_like(self.state.qd_rad_s)
-        trajectory = self._profile(np.zeros_like(self.state.qd_rad_s))
-        if trajectory is None:  # cannot happen inside the limits; the plain estimate then
-            return self.state.qd_rad_s * np.abs(self.state.qd_rad_s) / (2.0 * self.accel_rad_s2)
-        position, _, _ = trajectory.at_time(trajectory.duration)
-        return np.asarray(position)
+        """How far each joint still travels when braking starts now, rad (signed); kept for the state it was
+        computed for (the servo asks before and after each step, and the state is replaced, never changed)."""
+        state = self.state
+        if self._travel is not None and self._travel[0] is state:
+            return self._travel[1].copy()
+        if not np.any(state.qd_rad_s) and not np.any(state.qdd_rad_s2):
+            travel = np.zeros_like(state.qd_rad_s)
+        elif (trajectory := self._profile(np.zeros_like(state.qd_rad_s))) is None:
+            travel = state.qd_rad_s * np.abs(state.qd_rad_s) / (2.0 * self.accel_rad_s2)  # cannot happen inside the limits
+        else:
+            travel = np.asarray(trajectory.at_time(trajectory.duration)[0])
+        self._travel = (state, travel)
+        return travel.copy()
 
     def _advance(self, target: Array, dt_s: float) -> Array:
         self._before = self.state
