@@ -235,8 +235,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
               f"{p['peak_camera_speed_m_s']:.3f} m/s")
     if "reachable" in s:
         r, d = s["reachable"], s["share_declared"]
-        print(f"declared before moving: unreachable {d['unreachable']:.1%}, blocked {d['blocked']:.1%}; "
-              f"stopped at a joint limit after moving {s['share_limit_after_moving']:.1%}")
+        print(f"declared before moving: unreachable {d['unreachable']:.1%}, blocked {d['blocked']:.1%}; after moving: "
+              f"out of reach once the fruit was measured {s['share_unreachable_after_moving']:.1%}, stopped at a joint "
+              f"limit {s['share_limit_after_moving']:.1%}")
         e = r["reached_error_mm"]
         print(f"reachable picks {r['picks']}: reached under 3 mm {r['share_reached_under_3mm']:.1%} "
               f"({r['share_of_attempted_reached_under_3mm']:.1%} of the {r['attempted']} not blocked); reached: error "
@@ -264,7 +265,8 @@ def cmd_reach_audit(args: argparse.Namespace) -> int:
     rows = [r | {"scenario": meta["scenario"]} for r in read_table(folder / "trials.csv")]
     result = audit_unreachable(rows, load_arm(args.arm), cfg, args.sample)
     print(f"{result.sampled} of {sum(r['status'] == 'unreachable' for r in rows)} picks declared unreachable searched "
-          f"again (SciPy least squares, {1 + AUDIT_STARTS} starts x 3 fruit sizes each): {result.found_reachable} found reachable"
+          f"again (SciPy least squares, {1 + AUDIT_STARTS} starts x each plausible fruit size if refused before moving, "
+          f"the true size if after): {result.found_reachable} found reachable"
           + (f" (seeds {', '.join(map(str, result.seeds_found))})" if result.seeds_found else ""))
     return 0 if result.found_reachable == 0 else 1
 

@@ -32,3 +32,27 @@ def test_a_fruit_hidden_by_the_arm_on_the_way_is_still_reached(jaka, seed):
     off = from_dict({"limits": {"hidden_by_arm_s": 0.0}}, CFG)  # the same pick, the gap taken as a lost view
     servo, _ = _run(jaka, off, seed)
     assert servo.status in (Status.TARGET_LOST, Status.BLOCKED)
+
+
+# wide picks a plausible size of the fruit put in reach at the first sighting, its true size out of it (at the edge of
+# the arm's reach: the servo used to go on there, the elbow straightening, and lose the fruit)
+OUT_OF_REACH_SEEDS = (2512055177, 4233257848)
+
+
+@pytest.mark.parametrize("seed", OUT_OF_REACH_SEEDS)
+def test_a_fruit_measured_out_of_reach_is_refused_once_its_size_is_known(jaka, seed):
+    from fruitservo.robot.reach import goal_pose
+
+    scenario = point_scenario("wide", jaka, CFG, seed, randomize=True)
+    lim = CFG.limits
+    truth = goal_pose(jaka, CFG.hand_eye.T_ee_cam, scenario.q0_rad, scenario.fruit_world_m, CFG.control.z_star_m,
+                      0.0, CFG.reach_drift_rad, 0.0, CFG.singularity.length_scale)
+    assert not truth.reachable  # the true fruit's goal is out of reach, even without margins
+
+    servo, record = _run(jaka, CFG, seed)
+    assert servo.status is Status.UNREACHABLE, record.telemetry[-1].detail
+    assert "measured at" in record.telemetry[-1].detail
+    moving = [t for t in record.telemetry if np.any(t.qd_rad_s)]
+    assert moving  # decided on the way, not before
+    assert min(t.sigma_min for t in record.telemetry if np.isfinite(t.sigma_min)) >= lim.reach_min_sigma
+    assert not np.any(record.telemetry[-1].qd_rad_s)

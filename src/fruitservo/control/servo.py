@@ -169,6 +169,7 @@ class Servo:
         self._T_base_cam_prev: Array | None = None
         self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
         self._reach: Reach | None = None  # the reachability decision, taken at the first sighting
+        self._reach_confirmed = False  # and checked again once the fruit's size is measured
         self._fruit_base_m: Array | None = None  # fruit centre where it was last seen, base frame: dead reckoning
         self._move: JointMove | None = None  # the joint move to a viewing pose under way, if any
 
@@ -412,6 +413,31 @@ class Servo:
                              loose.drift_rad, elsewhere=True)
         return decisions[0]
 
+    def _size_just_measured(self) -> bool:
+        """True once, in the cycle the fruit's size is first known well (``FruitSize.min_samples`` measurements
+        taken; with a fixed radius, the first filtered laser depth), on a pick the reach check let go."""
+        known = (self._size.samples >= self._size.min_samples if self.cfg.depth.radius_mode == "estimate"
+                 else self._laser.belief is not None)
+        if not known or self._reach is None or not self._reach.reachable or self._reach_confirmed:
+            return False
+        self._reach_confirmed = True
+        return True
+
+    def _measured_out_of_reach(self, q: Array) -> str:
+        """Why the goal for the fruit where it is now measured to be (its size known) is out of reach even by the
+        loosened bounds, or ''. The first sighting let the pick go if any plausible size put the goal in reach;
+        a fruit at the edge of the arm's reach can turn out to be out of it once its size, and so its depth, is
+        measured, and the servo would go on to the edge and lose it there."""
+        assert self._fruit_base_m is not None
+        lim = self.cfg.limits
+        loose = goal_pose(self.arm, self.T_ee_cam, q, self._fruit_base_m, self.cfg.control.z_star_m,
+                          REACH_LOOSENING * lim.reach_margin_rad, self.cfg.reach_drift_rad / REACH_LOOSENING,
+                          REACH_LOOSENING * lim.reach_min_sigma, self.cfg.singularity.length_scale)
+        if loose.reachable or loose.elsewhere:
+            return ""
+        return (f"measured at {self.fruit_radius_m * 1000:.0f} mm radius, the fruit is out of reach: {loose.reason} "
+                "(stopped after moving)")
+
     def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:
         """Run this pick on the arm model first (point engine, ideal sensors, the fruit where it was first
         seen): why its path would not get there (a joint limit, the fruit out of view), or '' when it does."""
@@ -540,6 +566,10 @@ class Servo:
             v_z_radius_m_s=NAN if plan.v_z_radius_m_s is None else plan.v_z_radius_m_s,
             v_z_laser_m_s=NAN if plan.v_z_laser_m_s is None else plan.v_z_laser_m_s,
         )
+        if self._size_just_measured():
+            why = self._measured_out_of_reach(q)
+            if why:
+                return self._brake(t_s, Status.UNREACHABLE, why, record)
         if plan.laser_missing and plan.stage is Stage.APPROACH:
             if math.isnan(self._sup.t_laser_missing_since_s):
                 self._sup.t_laser_missing_since_s = t_s

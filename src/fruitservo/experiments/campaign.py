@@ -377,15 +377,21 @@ RADIUS_BAND_MM = 5.0
 
 
 def _reachable_summary(rows: list[dict]) -> dict:
-    """The picks not declared out of reach before moving: how many end reached under 3 mm, their errors
-    (reached ones: median, p95, max, mean X and Y), the median error per 5 mm band of true radius, and
-    the share that stopped at a joint limit after moving."""
+    """The picks not declared out of reach: how many end reached under 3 mm, their errors (reached ones: median, p95,
+    max, mean X and Y), the median error per 5 mm band of true radius; the shares declared unreachable or blocked
+    before moving, found out of reach once the fruit's size was measured (after moving), and stopped at a joint
+    limit after moving."""
     n = len(rows)
-    declared = {s: sum(r["status"] == s for r in rows) / n for s in BEFORE_MOVING}
+
+    def moved(r: dict) -> bool:
+        return float(r["motion_time_s"]) > 0.0
+
+    declared = {s: sum(r["status"] == s and not moved(r) for r in rows) / n for s in BEFORE_MOVING}
     reachable = [r for r in rows if r["status"] != "unreachable"]
     attempted = [r for r in reachable if r["status"] != "blocked"]
     reached = [r for r in attempted if r["status"] == "reached"]
-    out: dict = {"share_declared": declared, "share_limit_after_moving": sum(r["status"] == "limit" for r in rows) / n}
+    out: dict = {"share_declared": declared, "share_limit_after_moving": sum(r["status"] == "limit" for r in rows) / n,
+                 "share_unreachable_after_moving": sum(r["status"] == "unreachable" and moved(r) for r in rows) / n}
     if not reached:
         return out
     e = np.array([float(r["error_mm"]) for r in reached])

@@ -7,7 +7,9 @@ pose and many random starts inside the limits, on residuals that hold the fruit 
 the camera frame and penalise orientation drift beyond the allowed bound. The allowed set is the
 servo's: joints ``limits.reach_margin_rad`` inside their limits, drift at most
 ``limits.reach_drift_rad``, smallest singular value at least ``limits.reach_min_sigma``, for any
-fruit radius the prior admits (r_a -+ 2 sigma moves the goal along the line of sight).
+fruit radius the prior admits (r_a -+ 2 sigma moves the goal along the line of sight) for a pick refused before
+moving; for one refused after moving (the servo measured the fruit's size on the way and found it out of reach), for
+the true radius.
 """
 
 from __future__ import annotations
@@ -45,18 +47,21 @@ def audit_unreachable(rows: list[dict], arm: Arm, cfg: FruitservoConfig, sample:
     found = []
     for row in chosen:
         scenario = point_scenario(str(row.get("scenario", "wide")), arm, cfg, int(row["seed"]), randomize=True)
-        if _independent_goal_exists(arm, cfg, scenario.q0_rad, scenario.fruit_world_m, scenario.fruit_radius_m, rng):
+        # refused before moving: on the first sighting, any plausible size; after moving: the size measured by then
+        radii = (scenario.fruit_radius_m,) if float(row["motion_time_s"]) > 0.0 else cfg.depth.plausible_radii_m
+        if _independent_goal_exists(arm, cfg, scenario.q0_rad, scenario.fruit_world_m, scenario.fruit_radius_m, radii,
+                                    rng):
             found.append(int(row["seed"]))
     return AuditResult(len(chosen), len(found), tuple(found))
 
 
 def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fruit_base: np.ndarray,
-                             true_radius_m: float, rng: np.random.Generator) -> bool:
-    """A goal pose for the fruit at any place the servo's first sighting allows (its depth scaled by each
-    plausible radius over the true one: eq. 7 with that radius), inside the allowed set."""
+                             true_radius_m: float, radii_m: tuple[float, ...], rng: np.random.Generator) -> bool:
+    """A goal pose for the fruit at any place the servo's first sighting puts it with one of ``radii_m`` (its depth
+    scaled by that radius over the true one: eq. 7 with that radius), inside the allowed set."""
     from scipy.optimize import least_squares
 
-    lim, dep = cfg.limits, cfg.depth
+    lim = cfg.limits
     T_ee_cam = cfg.hand_eye.T_ee_cam
     lo, hi = arm.limits.q_min_rad + lim.reach_margin_rad, arm.limits.q_max_rad - lim.reach_margin_rad
     max_drift = cfg.reach_drift_rad
@@ -71,7 +76,7 @@ def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fr
         drift = float(np.linalg.norm(orientation_drift(R0, T[:3, :3])))
         return np.r_[cam - goal, 0.1 * max(0.0, drift - max_drift)]
 
-    for radius in dep.plausible_radii_m:
+    for radius in radii_m:
         target = p0 + R0 @ (sighting * radius / true_radius_m)
         for start in [np.clip(q0, lo, hi)] + [rng.uniform(lo, hi) for _ in range(AUDIT_STARTS)]:
             sol = least_squares(residual, start, bounds=(lo, hi), args=(target,), xtol=1e-10, ftol=1e-10, max_nfev=400)
