@@ -1,5 +1,6 @@
-"""A fruit the arm's own links hide on the way: the servo goes on towards where it was last seen (the arm model
-tells it what hides the fruit) and sees it again past the link, rather than stopping as for a lost view."""
+"""What the servo learns on the way, and acts on: a fruit the arm's own links hide is followed to where it was last
+seen (the arm model tells it what hides the fruit) and seen again past the link, rather than stopped for as a lost
+view; a fruit whose measured size puts it out of reach is refused then, before the arm reaches the edge of its reach."""
 
 import numpy as np
 import pytest
