@@ -57,3 +57,16 @@ def test_a_fruit_measured_out_of_reach_is_refused_once_its_size_is_known(jaka, s
     assert moving  # decided on the way, not before
     assert min(t.sigma_min for t in record.telemetry if np.isfinite(t.sigma_min)) >= lim.reach_min_sigma
     assert not np.any(record.telemetry[-1].qd_rad_s)
+
+
+def test_behind_the_arm_fast_approaches_no_faster_than_the_log_law(jaka):
+    """fast's time-optimal profile, carried on behind the arm's links on a dead-reckoned depth, took the camera in at
+    full speed while the arm could not follow the fruit sideways, and lost it; there the approach is eq. 8's."""
+    cfg = from_dict({"control": {"method": "fast"}}, CFG)
+    servo, record = _run(jaka, cfg, 2190281949)
+    hidden = [t for t in record.telemetry if t.detail.startswith("hidden by the arm")]
+    assert hidden, "this pick no longer passes behind the arm: choose another seed"
+    assert servo.status is Status.REACHED, record.telemetry[-1].detail
+    for t in hidden:  # eq. 8 on the depths of the cycle: the radius (here dead-reckoned) depth's, the laser's
+        log_law = max(v for v in (t.v_z_radius_m_s, t.v_z_laser_m_s, 0.0) if np.isfinite(v))
+        assert t.v_cam_m_s[2] <= log_law + 1e-9

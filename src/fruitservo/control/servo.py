@@ -581,7 +581,10 @@ class Servo:
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
-        v_z = self._approach_speed(plan, du, dv, J, R_base_cam, t_s)
+        # behind the arm's links the approach on the dead-reckoned depth is eq. 8's, whatever the method: its speed
+        # falls with the depth, where fast's time-optimal profile would carry the camera on at full speed
+        v_z = min(plan.v_z_m_s, self._approach_speed(plan, du, dv, J, R_base_cam, t_s)) if hidden else \
+            self._approach_speed(plan, du, dv, J, R_base_cam, t_s)
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         kp = ctl.kp
