@@ -581,10 +581,9 @@ class Servo:
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
-        # behind the arm's links the approach on the dead-reckoned depth is eq. 8's, whatever the method: its speed
-        # falls with the depth, where fast's time-optimal profile would carry the camera on at full speed
-        v_z = min(plan.v_z_m_s, self._approach_speed(plan, du, dv, J, R_base_cam, t_s)) if hidden else \
-            self._approach_speed(plan, du, dv, J, R_base_cam, t_s)
+        v_z = self._approach_speed(plan, du, dv, J, R_base_cam, t_s)
+        if hidden:  # on the dead-reckoned depth no faster than eq. 8, whose speed falls with the depth (fast's profile
+            v_z = min(v_z, plan.v_z_m_s)  # would carry the camera on at full speed)
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         kp = ctl.kp
