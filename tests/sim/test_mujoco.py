@@ -139,7 +139,7 @@ def test_after_a_move_to_a_viewing_pose_the_fruit_is_found_again(jaka):
     from fruitservo.runs import pick_trial
 
     cfg = FruitservoConfig()
-    scenario = sim_scenario("wide", jaka, cfg, 2512055177, randomize=True)  # a wide pick that starts with a joint move
+    scenario = sim_scenario("wide", jaka, cfg, 2214077229, randomize=True)  # a wide pick that starts with a joint move
     record = pick_trial(jaka, cfg, scenario)
     stages = [t.stage for t in record.telemetry]
     assert stages[0] is Stage.REPOSITION
