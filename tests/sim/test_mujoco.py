@@ -148,3 +148,19 @@ def test_after_a_move_to_a_viewing_pose_the_fruit_is_found_again(jaka):
     f = cfg.camera.f_px
     for t, p in after[:10]:  # the target itself, where the truth projects
         assert abs(t.du_px - f * p[0] / p[2]) < 5.0 and abs(t.dv_px - f * p[1] / p[2]) < 5.0
+
+
+def test_a_laser_range_off_the_arms_own_link_is_refused(jaka):
+    """At this pick's viewing pose the camera sees the fruit 0.39 m ahead past the upper arm, and the laser's beam
+    meets the upper arm 60 mm out: taken as the fruit's range, it ended the pick `reached` 0.33 m from the fruit.
+    The arm model tells the servo what the beam met."""
+    from fruitservo.control.servo import Status
+    from fruitservo.estimation.kalman import Refusal
+    from fruitservo.runs import pick_trial
+
+    cfg = FruitservoConfig()
+    record = pick_trial(jaka, cfg, sim_scenario("wide", jaka, cfg, 2218153353, randomize=True))
+    assert any(t.laser_refusal is Refusal.ON_ARM for t in record.telemetry)
+    final = record.telemetry[-1]
+    error_m = float(np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, cfg.control.z_star_m]))
+    assert final.status is not Status.REACHED or error_m < 0.003, (final.status, error_m)

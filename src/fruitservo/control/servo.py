@@ -40,6 +40,7 @@ from fruitservo.robot.reach import Reach, goal_pose, view_pose
 NAN = math.nan
 DT_RANGE = (0.25, 2.0)  # the measured interval a command lasts, in control periods, is held inside this
 POSE_HISTORY = 8  # camera poses kept, to know where the camera was when an image was taken
+BEAM_PAST_M = 0.005  # a link this far past a laser range still counts as what the beam met
 BEAM_INSIDE = 0.85  # a radius measurement wants the laser spot within this share of the radius from the centre
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
@@ -255,8 +256,7 @@ class Servo:
             if self._fills_image(t_s):
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
             if self._hidden_by_arm(t_s, q, T_base_cam):
-                beam_clear = self._beam_clear(q, T_base_cam)
-                return self._servo(None, laser_range_m if beam_clear else None, t_s, q, T_base_cam, J, hidden=True)
+                return self._servo(None, laser_range_m, t_s, q, T_base_cam, J, hidden=True)
             return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
         if self._reach is None and self.cfg.limits.reach_check:
             refusal = self._first_sighting(seen, q, T_base_cam)
@@ -505,15 +505,13 @@ class Servo:
         near = fruit - self.fruit_radius_m * sight / float(np.linalg.norm(sight))
         return self.arm.sight_blocked(q, camera, near) is not None
 
-    def _beam_clear(self, q: Array, T_base_cam: Array) -> bool:
-        """Whether, by the arm model, the laser's beam reaches the fruit's dead-reckoned depth past the arm's own
-        links (a range from a link in the beam is no range to the fruit)."""
-        assert self._fruit_base_m is not None
-        R, camera = T_base_cam[:3, :3], T_base_cam[:3, 3]
+    def _beam_on_arm(self, q: Array, T_base_cam: Array, range_m: float) -> bool:
+        """Whether, by the arm model, the laser's beam meets one of the arm's own links within ``range_m`` (and
+        BEAM_PAST_M): a range that is the distance to the arm, not to the fruit seen past it."""
+        R = T_base_cam[:3, :3]
         ox, oy = self.cfg.depth.laser_offset_m
-        origin = camera + R @ np.array([ox, oy, 0.0])
-        depth = float(R[:, 2] @ (self._fruit_base_m - camera)) - self.fruit_radius_m
-        return self.arm.sight_blocked(q, origin, origin + depth * R[:, 2]) is None
+        origin = T_base_cam[:3, 3] + R @ np.array([ox, oy, 0.0])
+        return self.arm.sight_blocked(q, origin, origin + (range_m + BEAM_PAST_M) * R[:, 2]) is not None
 
     def _servo(
         self, obs: ObservationCheck | None, laser_range_m: object, t_s: float, q: Array, T_base_cam: Array, J: Array,
@@ -539,7 +537,7 @@ class Servo:
                 self._measure_size(obs, du, dv, laser_range_m, T_base_cam)
             z_radius = radius_depth(obs.r_px, cam.f_px, self.fruit_radius_m)
 
-        z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius, t_s)
+        z_laser_raw, refusal = self._fold_in_laser(laser_range_m, du, dv, e, z_radius, t_s, q, T_base_cam)
         # The arm executes each command one period late: the command already sent will still carry
         # the camera this far along z_c, so both depths are taken at the time this one acts.
         R_base_cam = T_base_cam[:3, :3]
@@ -547,8 +545,8 @@ class Servo:
         lead = ctl.actuation_delay_cycles * self._dt_s * float((R_base_cam.T @ v_base_now)[2])
         z_filtered = self._laser.depth_m(t_s, dep.laser_timeout_s)
         z_laser = None if z_filtered is None else z_filtered - lead
-        if z_laser is None and hidden:  # no laser past the arm's links either: the dead-reckoned depth stands in
-            z_laser = z_radius - lead
+        if z_laser is None and (hidden or refusal is Refusal.ON_ARM):  # the arm's links stop the beam short of the
+            z_laser = z_radius - lead  # fruit: the image's (or the dead-reckoned) depth stands in for the laser's
         stage_e = e if obs is not None or hidden else 0.0  # the fruit filling the image: approach stage
         plan = plan_depth_and_speed(
             self.method, stage_e, z_radius - lead, z_laser, ctl.delta_m_px, ctl.delta_n_px, ctl.z_star_m, ctl.approach_gain
@@ -760,7 +758,7 @@ class Servo:
         return 0.0
 
     def _fold_in_laser(
-        self, range_m: object, du: float, dv: float, e: float, z_radius: float, t_s: float
+        self, range_m: object, du: float, dv: float, e: float, z_radius: float, t_s: float, q: Array, T_base_cam: Array
     ) -> tuple[float, Refusal]:
         """Convert a laser range to a centre depth and update the filter; (depth or NaN, refusal)."""
         dep, ctl, cam = self.cfg.depth, self.cfg.control, self.cfg.camera
@@ -773,6 +771,8 @@ class Servo:
             return NAN, Refusal.OUT_OF_RANGE
         if e > ctl.delta_n_px:
             return NAN, Refusal.OFF_FRUIT
+        if self._beam_on_arm(q, T_base_cam, range_m):
+            return NAN, Refusal.ON_ARM
         z_guess = self._laser.depth_m(t_s, dep.laser_timeout_s)
         z_guess = z_radius if z_guess is None else z_guess
         z = laser_centre_depth(range_m, du, dv, z_guess, cam.f_px, dep.laser_offset_m, self.fruit_radius_m)

@@ -22,6 +22,7 @@ class Refusal(enum.StrEnum):
     NOT_FINITE = "not finite"
     OUT_OF_RANGE = "out of range"
     OFF_FRUIT = "off fruit"
+    ON_ARM = "on the arm's own links"
     GATED = "innovation gate"
 
 
