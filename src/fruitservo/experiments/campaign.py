@@ -376,16 +376,17 @@ BEFORE_MOVING = ("unreachable", "blocked")  # statuses the servo decides before 
 RADIUS_BAND_MM = 5.0
 
 
+def moved(row: dict) -> bool:
+    """Whether the arm moved in this pick before it ended (a refusal after moving, not before)."""
+    return float(row["motion_time_s"]) > 0.0
+
+
 def _reachable_summary(rows: list[dict]) -> dict:
     """The picks not declared out of reach: how many end reached under 3 mm, their errors (reached ones: median, p95,
     max, mean X and Y), the median error per 5 mm band of true radius; the shares declared unreachable or blocked
     before moving, found out of reach once the fruit's size was measured (after moving), and stopped at a joint
     limit after moving."""
     n = len(rows)
-
-    def moved(r: dict) -> bool:
-        return float(r["motion_time_s"]) > 0.0
-
     declared = {s: sum(r["status"] == s and not moved(r) for r in rows) / n for s in BEFORE_MOVING}
     reachable = [r for r in rows if r["status"] != "unreachable"]
     attempted = [r for r in reachable if r["status"] != "blocked"]

@@ -39,6 +39,7 @@ class AuditResult:
 
 def audit_unreachable(rows: list[dict], arm: Arm, cfg: FruitservoConfig, sample: int, seed: int = 0) -> AuditResult:
     """Search again, independently, for a goal pose of ``sample`` picks the table declares unreachable."""
+    from fruitservo.experiments.campaign import moved
     from fruitservo.sim.scenarios import point_scenario
 
     unreachable = [r for r in rows if r["status"] == "unreachable"]
@@ -48,7 +49,7 @@ def audit_unreachable(rows: list[dict], arm: Arm, cfg: FruitservoConfig, sample:
     for row in chosen:
         scenario = point_scenario(str(row.get("scenario", "wide")), arm, cfg, int(row["seed"]), randomize=True)
         # refused before moving: on the first sighting, any plausible size; after moving: the size measured by then
-        radii = (scenario.fruit_radius_m,) if float(row["motion_time_s"]) > 0.0 else cfg.depth.plausible_radii_m
+        radii = (scenario.fruit_radius_m,) if moved(row) else cfg.depth.plausible_radii_m
         if _independent_goal_exists(arm, cfg, scenario.q0_rad, scenario.fruit_world_m, scenario.fruit_radius_m, radii,
                                     rng):
             found.append(int(row["seed"]))
