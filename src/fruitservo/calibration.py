@@ -71,7 +71,7 @@ def find_corners(rgb: Array, board: Board) -> tuple[Array, Array] | None:
     corners, ids, _, _ = cv2.aruco.CharucoDetector(charuco).detectBoard(gray)
     if corners is None or ids is None or len(ids) < MIN_CORNERS:
         return None
-    objects = np.asarray(charuco.getChessboardCorners(), dtype=np.float32)[np.asarray(ids).reshape(-1)]
+    objects = np.asarray(charuco.getChessboardCorners(), dtype=np.float32)[np.asarray(ids, dtype=np.intp).reshape(-1)]
     return objects, np.asarray(corners, dtype=np.float32).reshape(-1, 1, 2)
 
 
