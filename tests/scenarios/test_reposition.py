@@ -120,3 +120,35 @@ def test_the_servo_stops_at_a_joint_limit_before_the_safety_layer_has_to(jaka):
         assert not any(verdict.latched for verdict in record.safety), seed
         stopped += any(t.status is Status.LIMIT for t in record.telemetry)
     assert stopped >= 5  # the limit is met, and met in time
+
+
+PARTLY_BLOCKED_TRIAL = 158  # a wide pick (campaign seed 0) whose straight path fails for the larger plausible radii
+
+
+def test_a_pick_whose_straight_path_fails_for_some_plausible_sizes_only_is_tried_and_reached(jaka):
+    """The first sighting places the fruit along its line of sight by each plausible radius; the rehearsal of the
+    straight path fails for the deeper places of the larger radii here, but not for the true fruit, and no viewing
+    pose is found: the servo goes straight (it used to end ``blocked`` when two of three radii failed) and is
+    reached within 3 mm."""
+    from dataclasses import replace
+
+    from fruitservo.experiments.campaign import trial_seed
+
+    scenario = point_scenario("wide", jaka, CFG, trial_seed(0, PARTLY_BLOCKED_TRIAL), randomize=True)
+    free = from_dict({"limits": {"reach_check": False}}, CFG)
+    T_base_cam = jaka.T_base_ee(scenario.q0_rad) @ T_EE_CAM
+    fruit_cam = np.linalg.solve(T_base_cam, np.append(scenario.fruit_world_m, 1.0))[:3]
+    outcomes = {}
+    for radius in CFG.depth.plausible_radii_m:  # the fruit where the first sighting puts it for this radius
+        seen_there = transform_point(T_base_cam, fruit_cam * radius / scenario.fruit_radius_m)
+        trial = replace(scenario, fruit_world_m=seen_there, fruit_radius_m=radius, noise=scenario.noise)
+        servo = Servo(jaka, free)
+        run_trial(trial.point_sim(jaka, free), servo)
+        outcomes[radius] = servo.status
+    assert Status.REACHED in outcomes.values() and set(outcomes.values()) != {Status.REACHED}, outcomes
+
+    off = from_dict({"limits": {"reposition": False}}, CFG)
+    for cfg in (CFG, off):
+        servo, record, _ = _run(jaka, cfg, trial_seed(0, PARTLY_BLOCKED_TRIAL))
+        assert servo.status is Status.REACHED, record.telemetry[-1].detail
+        assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003

@@ -279,7 +279,10 @@ class Servo:
         """Before moving: None when the servo may go (straight on, or after the joint move it planned to a
         viewing pose), else why not (``UNREACHABLE`` or ``BLOCKED``). The straight path is kept when the
         rehearsal gets there for every plausible radius; a viewing pose that does is preferred to a
-        straight path that fails for one of them."""
+        straight path that fails for some of them; the pick is blocked only when the straight path fails
+        for every plausible radius and no viewing pose will do (the rehearsal's fruit is where the first
+        sighting puts it for each radius: a path that fails for the larger radii's deeper places gets
+        there for the true fruit as often as not: in 7 of 8 `wide` picks once blocked for two of three)."""
         try:
             self._reach = self._decide_reach(seen, q, T_base_cam)
         except np.linalg.LinAlgError as exc:  # a numerical failure must not end the process
@@ -293,7 +296,7 @@ class Servo:
         blocked = self._blocked_paths(q, seen, T_base_cam)
         if blocked and reposition:
             self._move = self._plan_reposition(seen, q, T_base_cam, 0 if len(blocked) == 1 else 1)
-        if self._move is None and len(blocked) >= 2:  # most plausible sizes of the fruit lead into a limit
+        if self._move is None and len(blocked) == len(self.cfg.depth.plausible_radii_m):  # whatever its size
             return Status.BLOCKED, blocked[0]
         return None
 
