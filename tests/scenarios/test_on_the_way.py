@@ -35,6 +35,24 @@ def test_a_fruit_hidden_by_the_arm_on_the_way_is_still_reached(jaka, seed):
     assert servo.status in (Status.TARGET_LOST, Status.BLOCKED)
 
 
+SMALL_HIDDEN_SEED = 412510313  # a wide pick of a 33 mm fruit, hidden by the arm before its size is measured
+
+
+def test_a_small_fruit_hidden_before_its_size_is_known_is_followed_behind_the_arm(jaka):
+    """Taken for one of the prior's size, a small fruit is placed too far along the line it was seen on; as the camera
+    moves sideways behind the arm, the line to that place clears the link while the fruit's own is still behind it.
+    Until its size is measured, the servo takes the fruit as hidden while any of its places for the plausible radii
+    is: it follows it past the link and reaches it (it used to stop there, the fruit lost from view)."""
+    scenario = point_scenario("wide", jaka, CFG, SMALL_HIDDEN_SEED, randomize=True)
+    assert scenario.fruit_radius_m < 0.035 < CFG.depth.fruit_radius_m
+    servo, record = _run(jaka, CFG, SMALL_HIDDEN_SEED)
+    hidden = [k for k, t in enumerate(record.telemetry) if t.detail.startswith("hidden by the arm")]
+    assert hidden and all(np.isnan(record.telemetry[k].radius_sigma_m) or record.telemetry[k].radius_m > 0.04
+                          for k in hidden)  # followed on the prior's size: not measured yet
+    assert servo.status is Status.REACHED, record.telemetry[-1].detail
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
+
+
 # wide picks a plausible size of the fruit put in reach at the first sighting, its true size out of it (at the edge of
 # the arm's reach: the servo used to go on there, the elbow straightening, and lose the fruit)
 OUT_OF_REACH_SEEDS = (2512055177, 4233257848)

@@ -172,6 +172,7 @@ class Servo:
         self._reach: Reach | None = None  # the reachability decision, taken at the first sighting
         self._reach_confirmed = False  # and checked again once the fruit's size is measured
         self._fruit_base_m: Array | None = None  # fruit centre where it was last seen, base frame: dead reckoning
+        self._seen_from_m: Array | None = None  # and the camera's place then
         self._move: JointMove | None = None  # the joint move to a viewing pose under way, if any
 
     @property
@@ -416,11 +417,16 @@ class Servo:
                              loose.drift_rad, elsewhere=True)
         return decisions[0]
 
+    def _size_known(self) -> bool:
+        """Whether the fruit's size is known well: ``FruitSize.min_samples`` measurements taken; with a fixed radius,
+        once a filtered laser depth has placed the fruit of that radius."""
+        return (self._size.samples >= self._size.min_samples if self.cfg.depth.radius_mode == "estimate"
+                else self._laser.belief is not None)
+
     def _size_just_measured(self) -> bool:
-        """True once, in the cycle the fruit's size is first known well (``FruitSize.min_samples`` measurements
-        taken; with a fixed radius, the first filtered laser depth), on a pick the reach check let go."""
-        known = (self._size.samples >= self._size.min_samples if self.cfg.depth.radius_mode == "estimate"
-                 else self._laser.belief is not None)
+        """True once, in the cycle the fruit's size is first known well (``_size_known``), on a pick the reach check
+        let go."""
+        known = self._size_known()
         if not known or self._reach is None or not self._reach.reachable or self._reach_confirmed:
             return False
         self._reach_confirmed = True
@@ -497,16 +503,24 @@ class Servo:
     def _hidden_by_arm(self, t_s: float, q: Array, T_base_cam: Array) -> bool:
         """Seen within ``limits.hidden_by_arm_s``, and now, by the arm model, behind one of the arm's own links: the
         line from the camera to the near side of the fruit's dead-reckoned place crosses one (a perception gap the
-        arm itself causes, and one its motion ends)."""
-        fruit = self._fruit_base_m
-        if fruit is None or t_s - self._sup.t_last_seen_s > self.cfg.limits.hidden_by_arm_s:
+        arm itself causes, and one its motion ends). Until the fruit's size is measured its place is known along
+        the line it was seen on only as far as its size is: then a fruit at any of its places for the plausible
+        radii counts (a small fruit taken for one of the prior's size lies nearer, and where the camera has moved
+        sideways since, the line to the prior's place can clear a link while the fruit's own is still behind it)."""
+        fruit, seen_from = self._fruit_base_m, self._seen_from_m
+        if fruit is None or seen_from is None or t_s - self._sup.t_last_seen_s > self.cfg.limits.hidden_by_arm_s:
             return False
-        camera = T_base_cam[:3, 3]
-        if float(T_base_cam[:3, 2] @ (fruit - camera)) <= self.fruit_radius_m:  # not ahead of the lens
-            return False
-        sight = fruit - camera
-        near = fruit - self.fruit_radius_m * sight / float(np.linalg.norm(sight))
-        return self.arm.sight_blocked(q, camera, near) is not None
+        radius, camera = self.fruit_radius_m, T_base_cam[:3, 3]
+        places = [fruit] if self._size_known() else [
+            seen_from + (fruit - seen_from) * (plausible / radius) for plausible in self.cfg.depth.plausible_radii_m]
+        for place in places:
+            size = radius * float(np.linalg.norm(place - seen_from)) / float(np.linalg.norm(fruit - seen_from))
+            sight = place - camera
+            if float(T_base_cam[:3, 2] @ sight) <= size:  # not ahead of the lens
+                continue
+            if self.arm.sight_blocked(q, camera, place - size * sight / float(np.linalg.norm(sight))) is not None:
+                return True
+        return False
 
     def _beam_on_arm(self, q: Array, T_base_cam: Array, range_m: float) -> bool:
         """Whether, by the arm model, the laser's beam meets one of the arm's own links within ``range_m`` (and
@@ -560,6 +574,7 @@ class Servo:
             self._sup.t_last_seen_s = t_s
             self._sup.last_e_px = e
             self._fruit_base_m = _seen_in_base(T_base_cam, du, dv, plan.z_m + lead, cam.f_px)
+            self._seen_from_m = T_base_cam[:3, 3].copy()
         record = dict(
             stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=r_px, z_radius_m=z_radius,
             z_laser_raw_m=z_laser_raw, z_laser_m=NAN if z_filtered is None else z_filtered,
