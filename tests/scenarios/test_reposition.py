@@ -8,7 +8,7 @@ from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.control.reposition import paced_joint_move, plan_joint_move
 from fruitservo.control.servo import Servo, Status
 from fruitservo.control.stages import Stage
-from fruitservo.geometry import T_from_xyz_rpy, transform_point
+from fruitservo.geometry import T_from_xyz_rpy, invert_T, transform_point
 from fruitservo.loop import run_trial
 from fruitservo.robot.reach import view_pose
 from fruitservo.sim.scenarios import PAPER_START_Q_DEG, point_scenario
@@ -137,11 +137,11 @@ def test_a_pick_whose_straight_path_fails_for_some_plausible_sizes_only_is_tried
     scenario = point_scenario("wide", jaka, CFG, trial_seed(0, PARTLY_BLOCKED_TRIAL), randomize=True)
     free = from_dict({"limits": {"reach_check": False}}, CFG)
     T_base_cam = jaka.T_base_ee(scenario.q0_rad) @ T_EE_CAM
-    fruit_cam = np.linalg.solve(T_base_cam, np.append(scenario.fruit_world_m, 1.0))[:3]
+    fruit_cam = transform_point(invert_T(T_base_cam), scenario.fruit_world_m)
     outcomes = {}
     for radius in CFG.depth.plausible_radii_m:  # the fruit where the first sighting puts it for this radius
         seen_there = transform_point(T_base_cam, fruit_cam * radius / scenario.fruit_radius_m)
-        trial = replace(scenario, fruit_world_m=seen_there, fruit_radius_m=radius, noise=scenario.noise)
+        trial = replace(scenario, fruit_world_m=seen_there, fruit_radius_m=radius)
         servo = Servo(jaka, free)
         run_trial(trial.point_sim(jaka, free), servo)
         outcomes[radius] = servo.status

@@ -511,15 +511,11 @@ class Servo:
         if fruit is None or seen_from is None or t_s - self._sup.t_last_seen_s > self.cfg.limits.hidden_by_arm_s:
             return False
         radius, camera = self.fruit_radius_m, T_base_cam[:3, 3]
-        places = [fruit] if self._size_known() else [
-            seen_from + (fruit - seen_from) * (plausible / radius) for plausible in self.cfg.depth.plausible_radii_m]
-        for place in places:
-            size = radius * float(np.linalg.norm(place - seen_from)) / float(np.linalg.norm(fruit - seen_from))
-            sight = place - camera
-            if float(T_base_cam[:3, 2] @ sight) <= size:  # not ahead of the lens
-                continue
-            if self.arm.sight_blocked(q, camera, place - size * sight / float(np.linalg.norm(sight))) is not None:
-                return True
+        sizes = (radius,) if self._size_known() else self.cfg.depth.plausible_radii_m
+        for size in sizes:  # the place of a fruit of this size, on the line it was seen on
+            place = seen_from + (fruit - seen_from) * (size / radius)
+            if float(T_base_cam[:3, 2] @ (place - camera)) > size and self.arm.hides(q, camera, place, size):
+                return True  # ahead of the lens, and behind a link
         return False
 
     def _beam_on_arm(self, q: Array, T_base_cam: Array, range_m: float) -> bool:

@@ -129,6 +129,14 @@ class Arm:
                 return str(self._model.frames[obj.parentFrame].name)
         return None
 
+    def hides(self, q_rad: Array, camera_m: Array, centre_m: Array, radius_m: float) -> bool:
+        """Whether one of the arm's links at ``q_rad`` hides a fruit (centre ``centre_m``, base frame) from the camera:
+        it crosses the sight line from ``camera_m`` to the fruit's near surface (a fruit partly hidden still counts as
+        seen)."""
+        sight = np.asarray(centre_m, dtype=float) - np.asarray(camera_m, dtype=float)
+        near = centre_m - radius_m * sight / max(float(np.linalg.norm(sight)), 1e-9)
+        return self.sight_blocked(q_rad, camera_m, near) is not None
+
 
 def _bounding_radius(shape: object) -> float:
     """Radius of a sphere about a collision shape's origin that holds all of it, m (infinite for shapes

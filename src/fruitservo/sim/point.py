@@ -58,14 +58,6 @@ def laser_range_to_sphere(c_cam_m: Array, radius_m: float, laser_offset_m: tuple
     return distance if distance > 0.0 else None
 
 
-def behind_the_arm(arm: Arm, q_rad: Array, camera_m: Array, fruit_m: Array, radius_m: float) -> bool:
-    """Whether one of the arm's own links hides a fruit (centre ``fruit_m``, base frame): it crosses the sight
-    line from the camera to the fruit's near surface (a fruit partly hidden still counts as seen)."""
-    sight = fruit_m - camera_m
-    near = fruit_m - radius_m * sight / max(float(np.linalg.norm(sight)), 1e-9)
-    return arm.sight_blocked(q_rad, camera_m, near) is not None
-
-
 class PointSim:
     """Closed-loop point engine around one arm, one fruit and one seeded generator."""
 
@@ -95,7 +87,7 @@ class PointSim:
         c_cam = transform_point(invert_T(T_world_cam), fruit)
         observation = None
         projected = project_sphere(c_cam, self.fruit_radius_m, cam.f_px, cam.u0_px, cam.v0_px)
-        if projected is not None and not behind_the_arm(self.arm, self.q, T_world_cam[:3, 3], fruit, self.fruit_radius_m):
+        if projected is not None and not self.arm.hides(self.q, T_world_cam[:3, 3], fruit, self.fruit_radius_m):
             u, v, r = projected
             u += self.noise.pixel_sigma_px * self.rng.standard_normal()
             v += self.noise.pixel_sigma_px * self.rng.standard_normal()

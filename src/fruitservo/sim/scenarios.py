@@ -19,7 +19,7 @@ from fruitservo.geometry import Array, T_from_xyz_rpy, transform_point
 from fruitservo.robot.arm import Arm
 from fruitservo.sim.disturbance import Push
 from fruitservo.sim.layout import SceneLayout, tree_layout
-from fruitservo.sim.point import PointSensorNoise, PointSim, behind_the_arm
+from fruitservo.sim.point import PointSensorNoise, PointSim
 from fruitservo.sim.sensors import LaserNoise
 
 if TYPE_CHECKING:
@@ -107,7 +107,7 @@ def _pick(name: str, valid: tuple[str, ...], arm: Arm, cfg: FruitservoConfig, rn
                 fruit_cam, radius, draws = _wide_fruit(cfg, rng)
                 fruit = transform_point(T_world_cam, fruit_cam)
                 if (fruit[2] >= WIDE_MIN_FRUIT_HEIGHT_M + radius
-                        and not behind_the_arm(arm, q0, T_world_cam[:3, 3], fruit, radius)):
+                        and not arm.hides(q0, T_world_cam[:3, 3], fruit, radius)):
                     return q0, fruit_cam, radius, draws | {f"q0_{k + 1}_rad": float(x) for k, x in enumerate(q0)}
         raise RuntimeError("no wide pick with the fruit above the ground and in view in 1,000 start poses")
     q0, fruit_cam = _start(name, valid, arm, cfg)
