@@ -154,6 +154,9 @@ class ControlParams(_Validated):
                              "rule checks it) or paper (eq. 4's gains, stop on depth alone)")
     finish_gain_max_s: float = _p(8.0, POSITIVE, "largest lateral gain of the converging finish, 1/s")
     lateral_tolerance_m: float = _p(0.0003, POSITIVE, "converge: stop only once the lateral error is under this, m")
+    stop_speed_m_s: float = _p(0.03, POSITIVE, "converge: with the depth in its band, stop only with the camera "
+                               "slower than this (waited for 10 cycles at most), m/s: the arm brakes after the stop, "
+                               "one period late and inside its limits, and carries the camera on")
     settle_cycles: int = _p(2, Range(1, 100), "the depth must be within stop_tolerance_m this many cycles in a row "
                             "(one noisy laser reading must not end the approach)")
     stop_sigmas: float = _p(1.0, NON_NEGATIVE, "the stop band about z_c* is at least this many standard deviations of "

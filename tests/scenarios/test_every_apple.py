@@ -47,3 +47,28 @@ def test_the_defaults_keep_the_papers_motion_time(jaka):
     s = summarize(record, cfg)
     assert s.status == "reached" and s.error_mm < 0.5
     assert s.motion_time_s == pytest.approx(2.56, rel=0.10)  # the paper's 2.56 s
+
+
+STOPPED_AT_SPEED_SEED = 3868530649  # a wide pick (33 mm fruit) whose depth and lateral error met the stop rule with
+# the camera still moving at 37 mm/s, backing off a 2.5 mm overshoot of z*
+
+
+def test_the_approach_ends_only_with_the_camera_nearly_at_rest(jaka):
+    """The arm brakes after the stop, one period late and inside its limits, and carries the camera on: a camera
+    stopped at speed ends off the goal however well the depth and the lateral error met the stop rule. This pick,
+    stopped at 37 mm/s, ended 4.0 mm off the goal (Z 3.5 mm); it now ends within 1.5 mm, from under
+    ``control.stop_speed_m_s``."""
+    from fruitservo.config import FruitservoConfig
+    from fruitservo.control.servo import Servo, Status
+    from fruitservo.loop import run_trial
+    from fruitservo.sim.scenarios import point_scenario
+
+    cfg = FruitservoConfig()
+    scenario = point_scenario("wide", jaka, cfg, STOPPED_AT_SPEED_SEED, randomize=True)
+    servo = Servo(jaka, cfg)
+    record = run_trial(scenario.point_sim(jaka, cfg), servo)
+    assert servo.status is Status.REACHED, record.telemetry[-1].detail
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, cfg.control.z_star_m]) < 0.0015
+    stop = next(k for k, t in enumerate(record.telemetry) if t.status is Status.REACHED)
+    carried_on = np.linalg.norm(record.final_T_world_cam[:3, 3] - record.T_world_cam[stop][:3, 3])
+    assert carried_on < 0.001  # the camera's travel from the stop to rest

@@ -47,6 +47,8 @@ HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
 VIEW_GLOBAL_STARTS = 6  # viewing poses are also searched from this many seeded starts over the joint range
 VIEW_MARGIN_PX = 60.0  # fast: the approach keeps the fruit's centre this far inside the image
 STALL_REST_M_S = 0.005  # converge: a stalled depth ends the approach only with the camera slower than this
+REST_WAIT_CYCLES = 10  # converge: the stop waits for the camera to come nearly to rest this many cycles at most (an
+# arm near a singular pose, its null-space motion leaking into the image, may not)
 HOLD_GAIN_S = 3.0    # approach to the hold depth as v_z = this x (z - z_hold), 1/s
 REACH_LOOSENING = 0.8  # "unreachable" is decided with margins and sigma x this and drift / this
 PRIORITY_DAMPING = 0.1  # damping of the task-priority solve, as a share of each matrix's largest singular value
@@ -134,6 +136,7 @@ class _Supervision:
     t_hold_since_s: float = NAN  # when the approach first waited for the radius to be measured
     lateral_stall_count: int = 0
     dropped_in_row: int = 0  # inputs refused in a row (stamps, joint vectors)
+    moving_count: int = 0  # cycles the depth met the stop rule with the camera still moving
     status: Status = Status.RUNNING
     detail: str = ""
 
@@ -805,9 +808,11 @@ class Servo:
     def _arrival(self, stage: Stage, z_m: float, laser_missing: bool, e_px: float, camera_speed_m_s: float,
                  t_s: float) -> str:
         """The stop rule: depth within the stop band of z* (``_stop_band_m``), or no longer falling near it; with the converging
-        finish also the lateral error (e z / f) under its tolerance, or no longer falling, and a depth
-        that stopped falling counts only with the camera nearly at rest (STALL_REST_M_S: an arm
-        swinging about a singular pose near the goal is not there)."""
+        finish also the lateral error (e z / f) under its tolerance, or no longer falling, and the camera slower
+        than ``control.stop_speed_m_s`` (the arm brakes after the stop, one period late and inside its limits, and
+        a camera stopped at speed ends past the goal; waited for REST_WAIT_CYCLES at most); a depth that stopped
+        falling counts only with the camera nearly at rest (STALL_REST_M_S: an arm swinging about a singular pose
+        near the goal is not there)."""
         ctl, sup = self.cfg.control, self._sup
         if stage is not Stage.APPROACH or laser_missing:
             return ""
@@ -828,6 +833,9 @@ class Servo:
             depth = f"depth stopped falling for {ctl.stall_cycles} cycles"
         if ctl.lateral_finish == "paper":
             return depth
+        if camera_speed_m_s > ctl.stop_speed_m_s and sup.moving_count < REST_WAIT_CYCLES:
+            sup.moving_count += 1  # the arm's braking would carry the camera on past the goal
+            return ""
         lateral_m = e_px * z_m / self.cfg.camera.f_px
         if lateral_m <= ctl.lateral_tolerance_m:
             return f"{depth}, lateral error {lateral_m * 1000:.2f} mm"
