@@ -189,7 +189,8 @@ class DepthParams(_Validated):
     radius_gate_sigmas: float = _p(4.0, POSITIVE, "a radius measurement this many sigmas from the estimate is refused")
     radius_min_quality: float = _p(0.35, Range(0.0, 1.0), "fits of lower quality (hidden or cut outline) measure no radius")
     radius_hold_s: float = _p(1.5, NON_NEGATIVE, "estimate: until the radius is measured, the approach waits this long "
-                              "at most where the whole fruit still fits the image, s")
+                              "at most where the whole fruit still fits the image (fast: so does the approach of a fruit "
+                              "off the laser's reach, e > delta_n, where it still fits with its offset), s")
     laser_offset_m: tuple[float, float] = _p((0.020, 0.0), Range(-0.2, 0.2), "laser axis (x, y) in the camera frame, m")
     laser_min_m: float = _p(0.005, NON_NEGATIVE, "shortest valid laser range, m")
     laser_max_m: float = _p(1.0, POSITIVE, "longest valid laser range, m")

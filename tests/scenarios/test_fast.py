@@ -60,6 +60,10 @@ def test_view_keeping_depth():
     assert view_keeping_depth(0.0, 0.0, 0.4, 320, 240, 60) == 0.0
     assert view_keeping_depth(130.0, 0.0, 0.4, 320, 240, 60) == pytest.approx(0.2)  # du doubles at half the depth
     assert view_keeping_depth(0.0, -90.0, 0.4, 320, 240, 60) == pytest.approx(0.2)
+    # the whole outline: offset and radius both double at half the depth
+    assert view_keeping_depth(0.0, 0.0, 0.4, 320, 240, 10, r_px=115.0) == pytest.approx(0.2)
+    assert view_keeping_depth(100.0, 0.0, 0.4, 320, 240, 10, r_px=55.0) == pytest.approx(0.2)
+    assert view_keeping_depth(100.0, 0.0, 0.4, 320, 240, 10, r_px=float("nan")) == 0.0  # nothing seen: no wait
 
 
 def test_fast_reaches_the_paper_pick_quicker_than_the_paper_and_inside_its_limits(jaka):
@@ -124,3 +128,21 @@ def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka
             ends[sigmas].append(next(t.t_s for t in record.telemetry if t.status is not Status.RUNNING))
     assert all(a <= b for a, b in zip(ends[1.0], ends[0.0]))
     assert max(b - a for a, b in zip(ends[1.0], ends[0.0])) >= 0.3  # at least one hunt cut short
+
+
+OUTLINE_SEED = 1915126788  # a wide pick of a 50 mm fruit, 160 px off-centre, whose lateral alignment fell behind the
+# approach: the fruit overfilled the image before the laser's spot reached it, and was lost
+
+
+def test_fast_keeps_the_whole_fruit_in_view_until_the_laser_can_reach_it(jaka):
+    """Until the laser's spot can be on the fruit (e > delta_n), the approach goes no nearer than where the whole
+    fruit, offset and outline, still fits the image: there it waits for the lateral alignment, then goes on."""
+    scenario = point_scenario("wide", jaka, FAST, OUTLINE_SEED, randomize=True)
+    servo = Servo(jaka, FAST)
+    record = run_trial(scenario.point_sim(jaka, FAST), servo)
+    assert servo.status is Status.REACHED, record.telemetry[-1].detail
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, FAST.control.z_star_m]) < 0.003
+    half_w, half_h = FAST.camera.width_px / 2, FAST.camera.height_px / 2
+    off_laser = [t for t in record.telemetry if np.isfinite(t.r_px) and np.hypot(t.du_px, t.dv_px) > FAST.control.delta_n_px]
+    assert off_laser
+    assert all(abs(t.du_px) + t.r_px <= half_w and abs(t.dv_px) + t.r_px <= half_h for t in off_laser)

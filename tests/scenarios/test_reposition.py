@@ -152,3 +152,15 @@ def test_a_pick_whose_straight_path_fails_for_some_plausible_sizes_only_is_tried
         servo, record, _ = _run(jaka, cfg, trial_seed(0, PARTLY_BLOCKED_TRIAL))
         assert servo.status is Status.REACHED, record.telemetry[-1].detail
         assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
+
+
+def test_a_rehearsal_that_does_not_arrive_in_time_counts_as_a_path_that_fails(jaka):
+    """A path on which the servo does not arrive within ``limits.max_duration_s`` (an arm stuck where eq. 16 damps
+    its motion to nothing waits there until the time is up) is no path to go: the rehearsal says so, as it does for
+    a joint limit or a lost view, and the pick then looks for a viewing pose instead (it used to count as one that
+    gets there)."""
+    scenario = point_scenario("paper-nonsingular", jaka, CFG, 0)  # the point engine's world is the arm's base
+    assert Servo(jaka, CFG)._rehearse(scenario.q0_rad, scenario.fruit_world_m, 0.047) == ""  # there in 2.7 s
+    short = from_dict({"limits": {"max_duration_s": 1.0}}, CFG)
+    why = Servo(jaka, short)._rehearse(scenario.q0_rad, scenario.fruit_world_m, 0.047)
+    assert "would not get there" in why and "no arrival within 1 s" in why

@@ -17,6 +17,10 @@ The approach also keeps the fruit in view: at a fixed lateral offset X the image
 du = f X / z grows as z shrinks, so the profile's target is never nearer than the depth at which
 the fruit's centre would reach ``margin`` pixels from the image border, z_view = z max(|du| /
 (W/2 - margin), |dv| / (H/2 - margin)); it comes nearer as the lateral alignment closes du, dv.
+Until the laser's spot can be on the fruit (e <= delta_n), the whole outline, not the centre only,
+is kept inside the image (``|du| + r`` for ``|du|``): nearer, the fruit would overfill the image with
+no laser depth to go on, and be lost. Where the arm damps its motion (eq. 16), the lateral alignment
+falls behind the approach, and the approach then waits for it there.
 """
 
 from __future__ import annotations
@@ -31,10 +35,13 @@ SETTLED_RESUME = 2.0  # once settled, the profile drives again only past this ma
 
 
 def view_keeping_depth(du_px: float, dv_px: float, z_m: float, half_width_px: float, half_height_px: float,
-                       margin_px: float) -> float:
-    """The nearest depth at which the fruit seen at (du, dv) px and depth ``z_m`` stays ``margin_px`` inside the image, m."""
+                       margin_px: float, r_px: float = 0.0) -> float:
+    """The nearest depth at which the fruit seen at (du, dv) px and depth ``z_m`` stays ``margin_px`` inside the image,
+    m: its centre, or with ``r_px`` its whole outline (offset and radius both grow as 1 / z)."""
     room_u, room_v = max(half_width_px - margin_px, 1.0), max(half_height_px - margin_px, 1.0)
-    return z_m * max(abs(du_px) / room_u, abs(dv_px) / room_v) if math.isfinite(du_px + dv_px) else 0.0
+    if not math.isfinite(du_px + dv_px + r_px):
+        return 0.0
+    return z_m * max((abs(du_px) + r_px) / room_u, (abs(dv_px) + r_px) / room_v)
 
 
 class ApproachProfile:

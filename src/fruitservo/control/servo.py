@@ -134,6 +134,7 @@ class _Supervision:
     lateral_best_m: float = math.inf  # smallest lateral error since the depth arrived
     depth_ok_count: int = 0  # cycles in a row with the depth within tolerance of z*
     t_hold_since_s: float = NAN  # when the approach first waited for the radius to be measured
+    t_outline_since_s: float = NAN  # fast: when the approach first waited for the laser's spot to reach the fruit
     lateral_stall_count: int = 0
     dropped_in_row: int = 0  # inputs refused in a row (stamps, joint vectors)
     moving_count: int = 0  # cycles the depth met the stop rule with the camera still moving
@@ -452,7 +453,8 @@ class Servo:
 
     def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:
         """Run this pick on the arm model first (point engine, ideal sensors, the fruit where it was first
-        seen): why its path would not get there (a joint limit, the fruit out of view), or '' when it does."""
+        seen): why its path would not get there (a joint limit, the fruit out of view, no arrival in time), or '' when
+        it does."""
         from fruitservo.loop import run_trial
         from fruitservo.sim.point import PointSensorNoise, PointSim
 
@@ -465,6 +467,8 @@ class Servo:
             return f"the path to the goal would stop at a joint limit ({record.telemetry[-1].detail})"
         if rehearsal.status is Status.TARGET_LOST:
             return f"the path to the goal would lose the fruit from view ({record.telemetry[-1].detail})"
+        if rehearsal.status is Status.TIMEOUT:  # stuck: near a singular pose the arm can damp its motion to nothing
+            return f"the path to the goal would not get there ({record.telemetry[-1].detail})"
         return self.leaves_workspace(T[:3, 3] for T in record.T_world_cam)  # the point engine's world is the base
 
     def leaves_workspace(self, cameras_m: Iterable[Array]) -> str:
@@ -596,7 +600,7 @@ class Servo:
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
-        v_z = self._approach_speed(plan, du, dv, J, R_base_cam, t_s)
+        v_z = self._approach_speed(plan, du, dv, r_px, J, R_base_cam, t_s)
         if hidden:  # on the dead-reckoned depth no faster than eq. 8, whose speed falls with the depth (fast's profile
             v_z = min(v_z, plan.v_z_m_s)  # would carry the camera on at full speed)
         error = np.array([-du, -dv])
@@ -704,6 +708,20 @@ class Servo:
             return None
         return z_hold
 
+    def _outline_depth(self, du: float, dv: float, r_px: float, z_m: float, t_s: float) -> float:
+        """``fast``: while the laser's spot cannot be on the fruit (e > delta_n), the nearest depth at which the whole
+        fruit stays in the image (0: no wait); nearer, it would overfill the image with no laser depth to go on. The
+        approach waits there for the lateral alignment, which falls behind it where the arm damps (eq. 16), at most
+        ``depth.radius_hold_s`` from when it first comes within HOLD_BAND_M of it (an arm stuck at a singular pose
+        does not close the error by waiting)."""
+        cam, sup = self.cfg.camera, self._sup
+        if math.hypot(du, dv) <= self.cfg.control.delta_n_px or t_s - sup.t_outline_since_s > self.cfg.depth.radius_hold_s:
+            return 0.0
+        z_fit = view_keeping_depth(du, dv, z_m, cam.width_px / 2, cam.height_px / 2, HOLD_EDGE_PX, r_px)
+        if z_m <= z_fit + HOLD_BAND_M and math.isnan(sup.t_outline_since_s):
+            sup.t_outline_since_s = t_s
+        return z_fit
+
     def _approach_share(self, J: Array, R_base_cam: Array) -> tuple[float, float]:
         """The largest share of a joint's speed limit that 1 m/s of approach along the optical axis takes in this
         pose, and of its acceleration limit that 1 m/s^2 takes (the paper's damped solution of eq. 15)."""
@@ -712,16 +730,18 @@ class Servo:
                                          sing.length_scale).qd_rad_s)
         return float(np.max(unit / self._qd_max)), float(np.max(unit)) / lim.joint_accel_rad_s2
 
-    def _approach_speed(self, plan: DepthPlan, du: float, dv: float, J: Array, R: Array, t_s: float) -> float:
+    def _approach_speed(self, plan: DepthPlan, du: float, dv: float, r_px: float, J: Array, R: Array,
+                        t_s: float) -> float:
         """v_z of the cycle: eq. 8's (the plan's), or with ``fast`` the time-optimal profile's (kept where the
-        fruit stays in view), either way held at the depth where the radius can still be measured
-        (``_hold_depth``)."""
+        fruit's centre stays in view, and its whole outline while the laser cannot be on it), either way held at
+        the depth where the radius can still be measured (``_hold_depth``)."""
         ctl, cam = self.cfg.control, self.cfg.camera
         hold = self._hold_depth(plan.z_m, t_s)
         if self.method is Method.FAST:
             if plan.laser_missing and plan.stage is Stage.APPROACH:
                 return self._profile.brake(self._dt_s)
-            view = view_keeping_depth(du, dv, plan.z_m, cam.width_px / 2, cam.height_px / 2, VIEW_MARGIN_PX)
+            view = max(view_keeping_depth(du, dv, plan.z_m, cam.width_px / 2, cam.height_px / 2, VIEW_MARGIN_PX),
+                       self._outline_depth(du, dv, r_px, plan.z_m, t_s))
             target = max(ctl.z_star_m if hold is None else hold, view)
             final = target == ctl.z_star_m
             return self._profile.speed(plan.z_m - target, self._dt_s, final, self._approach_share(J, R),
