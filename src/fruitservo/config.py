@@ -472,10 +472,18 @@ class HarvestParams(_Validated):
     plan_time_s: float = _p(1.0, POSITIVE, "planning time allowed for a collision-free joint path (RRT-Connect) "
                             "when the straight one is blocked, s")
     bruise_force_n: float = _p(28.0, POSITIVE, "a contact force on a fruit above this counts as a bruise, N")
+    fruit_radius_range_m: tuple[float, float] = _p((0.030, 0.055), POSITIVE, "the radii of the apples harvested, "
+                                                   "smallest and largest, m: an apple seen in the scan is refused as out "
+                                                   "of reach only if no place on its line of sight for these radii (or "
+                                                   "the plausible ones) can be reached")
 
     def _check_relations(self) -> None:
         if self.pattern not in DETACH_PATTERNS:
             raise ConfigError("harvest.pattern", self.pattern, " or ".join(DETACH_PATTERNS))
+        smallest, largest = self.fruit_radius_range_m
+        if smallest >= largest:
+            raise ConfigError("harvest.fruit_radius_range_m", list(self.fruit_radius_range_m),
+                              "the smallest radius first, below the largest")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

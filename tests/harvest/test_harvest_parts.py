@@ -10,8 +10,10 @@ from fruitservo.geometry import invert_T, make_T, transform_point
 from fruitservo.harvest.planner import plan_path, segment_clear
 from fruitservo.harvest.run import harvest_config, tree_for
 from fruitservo.harvest.sequence import (
-    BACK_OFF_M, _pose_starts, approach_sigma, backed_off, camera_looking_x, clear_approach, scan_pose,
+    BACK_OFF_M, _pose_starts, _unreachable, approach_sigma, backed_off, camera_looking_x, clear_approach,
+    goal_unreachable, scan_pose, sighting,
 )
+from fruitservo.perception.segment import CircleFit
 from fruitservo.harvest.tree import APPLES, MIN_GAP_M, PULL_OFF_N, RADIUS_M, Bin
 from fruitservo.robot.reach import pose_ik
 from fruitservo.sim.scenarios import PAPER_START_Q_DEG, start_pose
@@ -135,3 +137,34 @@ def test_the_viewing_pose_is_one_from_which_the_servo_need_not_damp(jaka, fruit)
     assert approach_sigma(jaka, cfg, chosen, T_view, distance) >= cfg.singularity.w0
     assert damped_cycles(chosen) == (Status.REACHED, 0)
     assert damped_cycles(damped[0])[1] > 0
+
+
+def test_a_small_apple_beyond_its_plausible_places_is_not_refused_from_the_scan(jaka):
+    """Placed by its image radius, a small apple lies nearer than its places for the plausible radii (the prior's
+    r_a -+ 2 sigma: 35-59 mm). An apple of 30 mm seen straight ahead of the scan camera, within reach where it is
+    but beyond it at the nearest of those places (and so at all of them: the reachable part of a line of sight is an
+    interval), is not refused from the scan: the search along its line of sight spans
+    ``harvest.fruit_radius_range_m``, down to 30 mm."""
+    cfg = harvest_config(FruitservoConfig())
+    q_scan = scan_pose(jaka, cfg, [start_pose(jaka, cfg, PAPER_START_Q_DEG)])
+    T_scan = jaka.T_base_ee(q_scan) @ cfg.hand_eye.T_ee_cam
+    radius, smallest_plausible = 0.030, min(cfg.depth.plausible_radii_m)
+    assert cfg.harvest.fruit_radius_range_m[0] <= radius < smallest_plausible
+
+    def at(z_m):
+        return transform_point(T_scan, np.array([0.0, 0.0, z_m]))
+
+    # the farthest depth straight ahead at which the goal can be reached, to 5 mm: bisected between one reached
+    # and one beyond
+    near, far = 0.8, 1.0
+    assert not goal_unreachable(jaka, cfg, q_scan, at(near)) and goal_unreachable(jaka, cfg, q_scan, at(far))
+    while far - near > 0.005:
+        mid = 0.5 * (near + far)
+        near, far = (mid, far) if not goal_unreachable(jaka, cfg, q_scan, at(mid)) else (near, mid)
+    z_true = near
+    assert goal_unreachable(jaka, cfg, q_scan, at(z_true * smallest_plausible / radius))
+
+    circle = CircleFit(cfg.camera.u0_px, cfg.camera.v0_px, cfg.camera.f_px * radius / z_true, 1.0)
+    seen = sighting(circle, T_scan, cfg, None)
+    assert np.linalg.norm(seen.span_m[0] - at(z_true)) < 1e-9
+    assert _unreachable(SimpleNamespace(arm=jaka, cfg=cfg, q_scan=q_scan), seen) == ""

@@ -104,7 +104,8 @@ class Sighting:
     apple: int | None
     z_m: float  # its depth in the scan camera for the middle plausible radius, m
     ray: Array  # its line of sight from the scan camera, a unit vector (base frame)
-    span_m: tuple[Array, Array]  # its places for the smallest and the largest plausible radius, not held to the canopy
+    span_m: tuple[Array, Array]  # its places for the smallest and the largest radius it may have (the plausible ones
+    # and ``harvest.fruit_radius_range_m``), not held to the canopy
 
     @property
     def place_m(self) -> Array:
@@ -299,15 +300,25 @@ class HarvestCell:
         T_world_cam = self.devices.T_world_cam
         T_cam_world = invert_T(T_world_cam)
         truth = [transform_point(T_cam_world, self.sim.apple_m(k)) for k in range(len(self.records))]
-        out: list[Sighting] = []
-        for c in self.loop.perception.circles(frame.image):  # type: ignore[union-attr]
-            du, dv = c.u_px - cam.u0_px, c.v_px - cam.v0_px
-            depths = [radius_depth(c.r_px, cam.f_px, radius) for radius in sorted(self.cfg.depth.plausible_radii_m)]
-            places = [transform_point(T_world_cam, np.array([du * z / cam.f_px, dv * z / cam.f_px, z])) for z in depths]
-            ray = T_world_cam[:3, :3] @ np.array([du / cam.f_px, dv / cam.f_px, 1.0])
-            out.append(Sighting(c, places, _match(c, truth, cam.f_px, cam.u0_px, cam.v0_px), depths[len(depths) // 2],
-                                ray / np.linalg.norm(ray), (places[0], places[-1])))
-        return out
+        return [sighting(c, T_world_cam, self.cfg, _match(c, truth, cam.f_px, cam.u0_px, cam.v0_px))
+                for c in self.loop.perception.circles(frame.image)]  # type: ignore[union-attr]
+
+
+def sighting(c: CircleFit, T_world_cam: Array, cfg: FruitservoConfig, apple: int | None) -> Sighting:
+    """The apple seen as circle ``c`` by the camera at ``T_world_cam``, placed on its line of sight for each plausible
+    radius, and the stretch of that line its radii span (the plausible ones and ``harvest.fruit_radius_range_m``)."""
+    cam = cfg.camera
+    du, dv = c.u_px - cam.u0_px, c.v_px - cam.v0_px
+
+    def place(radius_m: float) -> Array:
+        z = radius_depth(c.r_px, cam.f_px, radius_m)
+        return transform_point(T_world_cam, np.array([du * z / cam.f_px, dv * z / cam.f_px, z]))
+
+    radii = sorted(cfg.depth.plausible_radii_m)
+    smallest, largest = cfg.harvest.fruit_radius_range_m
+    ray = T_world_cam[:3, :3] @ np.array([du / cam.f_px, dv / cam.f_px, 1.0])
+    return Sighting(c, [place(r) for r in radii], apple, radius_depth(c.r_px, cam.f_px, radii[1]),
+                    ray / np.linalg.norm(ray), (place(min(smallest, radii[0])), place(max(largest, radii[-1]))))
 
 
 def _match(c: CircleFit, truth_cam_m: list[Array], f_px: float, u0_px: float, v0_px: float) -> int | None:
@@ -410,7 +421,7 @@ def goal_unreachable(arm: Arm, cfg: FruitservoConfig, q_start: Array, fruit_m: A
 
 def _unreachable(cell: HarvestCell, s: Sighting) -> str:
     """Why no pose of the arm puts the camera at the goal anywhere the sighting may be ('' if one does): its places
-    for the plausible radii held to the canopy, then the whole stretch of its line of sight those radii span, every
+    for the plausible radii held to the canopy, then the whole stretch of its line of sight its radii span, every
     REACH_STEP_M (the reachable part of a line of sight is an interval, which three places can straddle, and the
     canopy's hold can put them all beyond it)."""
     near, far = s.span_m
