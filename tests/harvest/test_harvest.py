@@ -12,7 +12,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fruitservo.config import FruitservoConfig
+from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.harvest.run import harvest, harvest_config, tree_for
 from fruitservo.harvest.sequence import Outcome, Phase
 from fruitservo.harvest.tree import TreeApple
@@ -126,6 +126,10 @@ def test_a_stem_stronger_than_the_grip_is_held_and_the_arm_ends_at_rest(jaka, cf
 
 
 def test_an_apple_out_of_reach_is_skipped_with_its_reason(jaka, cfg):
+    """A 45 mm apple 1.2 m from the scan camera, out of reach. Seen from the scan it may as well be a 30 mm apple at
+    0.8 m, within reach (``harvest.fruit_radius_range_m`` reaches down to 30 mm): the arm goes to look at it from its
+    viewing pose, where the servo refuses it before moving on. Harvesting apples known to be no smaller than the
+    plausible radii (35-59 mm), it is refused from the scan, before the arm moves for it."""
     tree = _one_apple(cfg)
     far = TreeApple(AppleSpec((0.95, 0.1, 0.42), 0.045, (0.75, 0.08, 0.08, 1.0), 0.03), 20.0, (0.97, 0.1, 0.5))
     tree = dataclasses.replace(tree, apples=(*tree.apples, far),
@@ -134,6 +138,13 @@ def test_an_apple_out_of_reach_is_skipped_with_its_reason(jaka, cfg):
     _accounted(result)
     out = result.records[1]
     assert not result.reachable[1]
+    assert out.outcome is Outcome.UNREACHABLE and "limits" in out.reason, out.reason
+    assert Phase.GRASP not in out.phase_s and out.reason.startswith("servo: unreachable")
+
+    sized = from_dict({"harvest": {"fruit_radius_range_m": [0.035, 0.059]}}, cfg)
+    result = harvest(jaka, sized, tree)
+    _accounted(result)
+    out = result.records[1]
     assert out.outcome is Outcome.UNREACHABLE and "limits" in out.reason, out.reason
     assert not out.phase_s  # decided before the arm moved for it
 

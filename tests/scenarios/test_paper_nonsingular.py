@@ -111,6 +111,12 @@ def test_a_dead_laser_is_a_sensor_fault_not_a_blind_approach(jaka):
 
 
 def test_timeout(jaka):
+    """A pick that cannot arrive within ``limits.max_duration_s`` is blocked before moving when its path is rehearsed
+    (the reach check), and times out when it is not."""
     cfg = dataclasses.replace(FruitservoConfig(), limits=dataclasses.replace(FruitservoConfig().limits, max_duration_s=1.0))
     record = run_trial(paper_nonsingular(jaka, cfg).point_sim(jaka, cfg), Servo(jaka, cfg))
-    assert summarize(record, cfg).status == "timeout"
+    assert summarize(record, cfg).status == "blocked" and "would not get there" in record.telemetry[-1].detail
+    assert not any(np.any(c) for c in record.commands)
+    unchecked = dataclasses.replace(cfg, limits=dataclasses.replace(cfg.limits, reach_check=False))
+    record = run_trial(paper_nonsingular(jaka, unchecked).point_sim(jaka, unchecked), Servo(jaka, unchecked))
+    assert summarize(record, unchecked).status == "timeout"
