@@ -130,22 +130,16 @@ def test_a_pick_whose_straight_path_fails_for_some_plausible_sizes_only_is_tried
     straight path fails for the deeper places of the larger radii here, but not for the true fruit, and no viewing
     pose is found: the servo goes straight (it used to end ``blocked`` when two of three radii failed) and is
     reached within 3 mm."""
-    from dataclasses import replace
-
     from fruitservo.experiments.campaign import trial_seed
 
     scenario = point_scenario("wide", jaka, CFG, trial_seed(0, PARTLY_BLOCKED_TRIAL), randomize=True)
-    free = from_dict({"limits": {"reach_check": False}}, CFG)
     T_base_cam = jaka.T_base_ee(scenario.q0_rad) @ T_EE_CAM
     fruit_cam = transform_point(invert_T(T_base_cam), scenario.fruit_world_m)
-    outcomes = {}
+    rehearsed = {}
     for radius in CFG.depth.plausible_radii_m:  # the fruit where the first sighting puts it for this radius
         seen_there = transform_point(T_base_cam, fruit_cam * radius / scenario.fruit_radius_m)
-        trial = replace(scenario, fruit_world_m=seen_there, fruit_radius_m=radius)
-        servo = Servo(jaka, free)
-        run_trial(trial.point_sim(jaka, free), servo)
-        outcomes[radius] = servo.status
-    assert Status.REACHED in outcomes.values() and set(outcomes.values()) != {Status.REACHED}, outcomes
+        rehearsed[radius] = Servo(jaka, CFG)._rehearse(scenario.q0_rad, seen_there, radius)
+    assert "" in rehearsed.values() and any(rehearsed.values()), rehearsed  # gets there for some radii only
 
     off = from_dict({"limits": {"reposition": False}}, CFG)
     for cfg in (CFG, off):

@@ -122,6 +122,20 @@ class _ErrorMemory:
 
 
 @dataclass(slots=True)
+class _Wait:
+    """A wait of the approach at a depth, for at most a given time from when the camera first comes within
+    HOLD_BAND_M of it."""
+
+    since_s: float = NAN
+
+    def holds(self, z_m: float, z_wait_m: float, t_s: float, limit_s: float) -> bool:
+        """Whether the approach still waits at ``z_wait_m``, the camera now at ``z_m`` (starting the clock there)."""
+        if z_m <= z_wait_m + HOLD_BAND_M and math.isnan(self.since_s):
+            self.since_s = t_s
+        return not t_s - self.since_s > limit_s
+
+
+@dataclass(slots=True)
 class _Supervision:
     """Run bookkeeping: start, last sighting and laser, stall detection, final status."""
 
@@ -133,8 +147,8 @@ class _Supervision:
     last_e_px: float = math.inf  # image error when the fruit was last seen
     lateral_best_m: float = math.inf  # smallest lateral error since the depth arrived
     depth_ok_count: int = 0  # cycles in a row with the depth within tolerance of z*
-    t_hold_since_s: float = NAN  # when the approach first waited for the radius to be measured
-    t_outline_since_s: float = NAN  # fast: when the approach first waited for the laser's spot to reach the fruit
+    radius_wait: _Wait = field(default_factory=_Wait)  # the approach waiting for the radius to be measured
+    outline_wait: _Wait = field(default_factory=_Wait)  # fast: and for the laser's spot to reach the fruit
     lateral_stall_count: int = 0
     dropped_in_row: int = 0  # inputs refused in a row (stamps, joint vectors)
     moving_count: int = 0  # cycles the depth met the stop rule with the camera still moving
@@ -702,11 +716,7 @@ class Servo:
         large = dep.fruit_radius_m + 2.0 * dep.radius_prior_sigma_m
         fits_px = 0.5 * min(cam.width_px, cam.height_px) - HOLD_EDGE_PX
         z_hold = large * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
-        if z_m <= z_hold + HOLD_BAND_M and math.isnan(self._sup.t_hold_since_s):
-            self._sup.t_hold_since_s = t_s
-        if t_s - self._sup.t_hold_since_s > dep.radius_hold_s:
-            return None
-        return z_hold
+        return z_hold if self._sup.radius_wait.holds(z_m, z_hold, t_s, dep.radius_hold_s) else None
 
     def _outline_depth(self, du: float, dv: float, r_px: float, z_m: float, t_s: float) -> float:
         """``fast``: while the laser's spot cannot be on the fruit (e > delta_n), the nearest depth at which the whole
@@ -714,13 +724,11 @@ class Servo:
         approach waits there for the lateral alignment, which falls behind it where the arm damps (eq. 16), at most
         ``depth.radius_hold_s`` from when it first comes within HOLD_BAND_M of it (an arm stuck at a singular pose
         does not close the error by waiting)."""
-        cam, sup = self.cfg.camera, self._sup
-        if math.hypot(du, dv) <= self.cfg.control.delta_n_px or t_s - sup.t_outline_since_s > self.cfg.depth.radius_hold_s:
+        cam = self.cfg.camera
+        if math.hypot(du, dv) <= self.cfg.control.delta_n_px:
             return 0.0
         z_fit = view_keeping_depth(du, dv, z_m, cam.width_px / 2, cam.height_px / 2, HOLD_EDGE_PX, r_px)
-        if z_m <= z_fit + HOLD_BAND_M and math.isnan(sup.t_outline_since_s):
-            sup.t_outline_since_s = t_s
-        return z_fit
+        return z_fit if self._sup.outline_wait.holds(z_m, z_fit, t_s, self.cfg.depth.radius_hold_s) else 0.0
 
     def _approach_share(self, J: Array, R_base_cam: Array) -> tuple[float, float]:
         """The largest share of a joint's speed limit that 1 m/s of approach along the optical axis takes in this
