@@ -116,6 +116,23 @@ def test_locked_fingers_keep_the_squeeze_they_closed_with(jaka, cfg):
     assert min(pressing) >= 0.95 * cfg.harvest.grip_torque_n_m, pressing
 
 
+def test_locked_fingers_go_on_pressing_where_the_fruit_gives_way(jaka, cfg):
+    """On the way to the bin the fruit shifts in the hand; a locked finger goes on closing with the grip torque
+    wherever it gives way (a self-locking drive whose motor stays on), so that no finger on the fruit ever presses
+    with less (a lock that held the angles the fingers closed at let a finger's squeeze fall to nothing as soon as
+    the fruit moved off it, and the fruit fell out of the other two on the way)."""
+    least = []
+
+    def watch(cell, _cycle):
+        sim = cell.sim
+        if cell.phase is Phase.PLACE and sim.fingers_on(0):
+            least.append(min(sorted(sim.finger_torques_n_m)[-sim.fingers_on(0):]))
+
+    result = harvest(jaka, cfg, _one_apple(cfg), on_cycle=watch)
+    assert result.records[0].outcome is Outcome.PICKED, result.records[0].reason
+    assert least and min(least) >= 0.95 * cfg.harvest.grip_torque_n_m, min(least)
+
+
 def test_a_stem_stronger_than_the_grip_is_held_and_the_arm_ends_at_rest(jaka, cfg):
     result = harvest(jaka, cfg, _one_apple(cfg, pull_off_n=500.0))
     _accounted(result)

@@ -78,6 +78,7 @@ class HarvestSim(MujocoSim):
         self.data.qpos[self._finger_qadr] = FINGER_OPEN_RAD
         self.data.ctrl[self._actuators] = FINGER_OPEN_RAD
         self.closing = False  # whether the fingers were last told to close on the fruit
+        self.locked = False   # whether their drives are locked on it (``lock_fingers``)
         mujoco.mj_forward(model, self.data)
         self._plan_model = copy.deepcopy(model)  # the planning checks' model: obstacles PLAN_CLEARANCE_M thicker
         self._plan_model.geom_margin[sorted(self._obstacles)] = PLAN_CLEARANCE_M
@@ -101,7 +102,7 @@ class HarvestSim(MujocoSim):
         """Close the fingers (each pressing with at most ``harvest.grip_torque_n_m``) or open them."""
         self._drive(FINGER_KP_N_M_RAD, self._grip_torque)
         self.data.ctrl[self._actuators] = FINGER_CLOSED_RAD if close else FINGER_OPEN_RAD
-        self.closing = close
+        self.closing, self.locked = close, False
 
     def preshape(self, radius_m: float, depth_m: float) -> None:
         """Open the fingers only as wide as a fruit of ``radius_m`` whose centre lies ``depth_m`` ahead of their
@@ -110,15 +111,25 @@ class HarvestSim(MujocoSim):
         room = FINGER_RIM_M - FINGER_PAD_M - radius_m - PRESHAPE_CLEARANCE_M  # a finger at angle t passes rim - d tan t
         self._drive(FINGER_KP_N_M_RAD, self._grip_torque)
         self.data.ctrl[self._actuators] = float(np.clip(math.atan2(room, depth_m), FINGER_OPEN_RAD, FINGER_CLOSED_RAD))
-        self.closing = False
+        self.closing, self.locked = False, False
 
     def lock_fingers(self) -> None:
-        """Hold the fingers where they closed, as a non-backdrivable drive (a worm or lead screw) does: the squeeze
-        they closed with stays (the drive holds the torque it was wound to), it grows no further unless the fruit
-        pushes a finger out, and a pull or a swing of the fruit cannot open them (up to HOLD_TORQUE_N_M)."""
-        preload = self.finger_torques_n_m / HOLD_KP_N_M_RAD
-        self.data.ctrl[self._actuators] = self.data.qpos[self._finger_qadr] + preload
+        """Hold the fingers on the fruit as a self-locking drive (a worm or a lead screw) whose motor stays on at
+        the grip torque does: a finger goes on closing with ``harvest.grip_torque_n_m`` wherever the fruit gives
+        way (it shifts, or settles in the hand), and a pull or a swing of the fruit cannot open it (the gear holds
+        up to HOLD_TORQUE_N_M). Modelled as a stiff position drive whose target ratchets inwards after every
+        physics step (``_ratchet``), never outwards."""
         self._drive(HOLD_KP_N_M_RAD, HOLD_TORQUE_N_M)
+        self.data.ctrl[self._actuators] = self.data.qpos[self._finger_qadr]
+        self.locked = True
+        self._ratchet()
+
+    def _ratchet(self) -> None:
+        """A locked finger's target: where it stands plus the grip torque's worth of stiffness, or the target it
+        had, whichever is further closed."""
+        squeeze = self.data.qpos[self._finger_qadr] + self._grip_torque / HOLD_KP_N_M_RAD
+        a = self._actuators
+        self.data.ctrl[a] = np.minimum(np.maximum(self.data.ctrl[a], squeeze), FINGER_CLOSED_RAD)
 
     def _drive(self, kp: float, torque_n_m: float) -> None:
         """The fingers' position drives: stiffness (N m/rad) and torque limit (N m)."""
@@ -188,6 +199,8 @@ class HarvestSim(MujocoSim):
 
     # --- physics watch --------------------------------------------------------------------------
     def _after_substep(self) -> None:
+        if self.locked:
+            self._ratchet()
         self._watch_contacts()
         self._watch_stems()
 
