@@ -133,6 +133,32 @@ def test_locked_fingers_go_on_pressing_where_the_fruit_gives_way(jaka, cfg):
     assert least and min(least) >= 0.95 * cfg.harvest.grip_torque_n_m, min(least)
 
 
+def test_the_released_fruit_drops_into_the_bin_and_is_clear_of_the_fingers_before_the_arm_moves_on(jaka, cfg):
+    """Over the bin the fingers ease off their squeeze and open wide, and the arm stays still until the fruit has
+    left them: it drops out of the hand moving less sideways (opened at once to the servo's angle, the squeeze
+    sprang it forwards at about 0.5 m/s, off the finger below as off a ramp, and the arm's next move could bat it on
+    its way), and it touches no
+    finger once the arm moves on."""
+    released, falling, touching_when_moving = [], [], []
+
+    def watch(cell, _cycle):
+        sim = cell.sim
+        released.extend([cell.t_s] if cell.phase is Phase.RELEASE and not released else [])
+        if released:
+            p = sim.apple_m(0)
+            if not sim.fingers_on(0) and p[2] > sim.tree.bin.centre_m[2] + sim.tree.bin.height_m:
+                falling.append((cell.t_s, p))  # free of the fingers, above the bin's rim
+            if falling and np.any(cell.safety.output):
+                touching_when_moving.append(sim.fingers_on(0))
+
+    result = harvest(jaka, cfg, _one_apple(cfg), on_cycle=watch)
+    assert result.records[0].outcome is Outcome.PICKED, result.records[0].reason
+    (t0, p0), (t1, p1) = falling[0], falling[-1]
+    sideways_m_s = float(np.linalg.norm((p1 - p0)[:2])) / (t1 - t0)
+    assert sideways_m_s < 0.4, sideways_m_s  # 0.33 m/s on this apple; 0.52 opened at once and left at once
+    assert touching_when_moving and not any(touching_when_moving)
+
+
 def test_a_stem_stronger_than_the_grip_is_held_and_the_arm_ends_at_rest(jaka, cfg):
     result = harvest(jaka, cfg, _one_apple(cfg, pull_off_n=500.0))
     _accounted(result)

@@ -44,6 +44,9 @@ FINGER_PAD_M = 0.008          # the rubber pad's radius (a capsule round the fin
 FINGER_RIM_M = 0.055          # the hinges' distance from the optical axis
 FINGER_OPEN_RAD = -0.25       # finger angle when open (negative: outwards): the tips 80 mm off the axis, at the
                               # image's corners
+FINGER_RELEASE_RAD = -0.9    # over the bin they open this wide: the finger below, which carries the fruit's weight,
+                              # drops away steeply (opened only to FINGER_OPEN_RAD it was a ramp the fruit rolled down and
+                              # off, out over the bin's far wall); its tip stays some 30 mm above the bin's rim
 FINGER_CLOSED_RAD = 0.9       # the actuator's target when closing (the fruit stops it first)
 FINGER_KP_N_M_RAD = 4.0
 STEM_SWING_RAD = 0.6
@@ -80,7 +83,7 @@ def _add_gripper(flange: mujoco.MjsBody, cfg: FruitservoConfig, grip_torque_n_m:
         finger = grip.add_body(name=f"finger{k}", pos=FINGER_RIM_M * radial, gravcomp=1.0)
         name = f"finger{k}_hinge"
         finger.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=np.cross(radial, [0.0, 0.0, 1.0]),
-                         range=[FINGER_OPEN_RAD - 0.05, FINGER_CLOSED_RAD + 0.05], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                         range=[FINGER_RELEASE_RAD - 0.05, FINGER_CLOSED_RAD + 0.05], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
                          damping=0.05, armature=1e-4, ref=0.0)
         geom = finger.add_geom(name=f"finger{k}_pad", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                                fromto=[0, 0, 0, 0, 0, FINGER_LENGTH_M], size=[FINGER_PAD_M, 0, 0], rgba=[0.15, 0.35, 0.75, 1.0],
@@ -90,7 +93,7 @@ def _add_gripper(flange: mujoco.MjsBody, cfg: FruitservoConfig, grip_torque_n_m:
         actuator.set_to_position(kp=FINGER_KP_N_M_RAD, kv=0.05)
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.forcerange = [-grip_torque_n_m, grip_torque_n_m]
-        actuator.ctrlrange = [FINGER_OPEN_RAD, FINGER_CLOSED_RAD]
+        actuator.ctrlrange = [FINGER_RELEASE_RAD, FINGER_CLOSED_RAD]
         joints.append(name)
         actuators.append(actuator.name)
         geoms.append(geom.name)

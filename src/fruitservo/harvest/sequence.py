@@ -66,6 +66,9 @@ ADVANCE_GAIN_S = 5.0       # the advance's speed is this times the distance left
 ADVANCE_DONE_M = 0.001     # and it ends this near its end
 BACK_OFF_M = 0.08  # a move that starts wedged against the scene first backs the camera this far out along its axis
 LASER_WAIT_S = 0.2  # a grasp check waits this long for a laser reading before it takes none as nothing in the beam
+RELEASE_CLEAR_S = 0.12  # the release waits until the laser has seen no fruit for this long (from leaving the beam,
+                        # a fruit falls some 70 mm more in this time, past the open fingers' tips)
+RELEASE_WAIT_S = 1.0    # and this long at most past harvest.grip_open_s
 
 
 class Outcome(enum.StrEnum):
@@ -807,18 +810,31 @@ def _turned(T0: Array, T: Array) -> float:
 
 
 class Release(_Step):
-    """Open the fingers over the bin; the fruit is scored once it has come to rest (the arm goes on meanwhile)."""
+    """Open the fingers over the bin (``HarvestSim.release``: the squeeze eased off, then wide open) and stay still
+    until the fruit has fallen clear of them: the fingers open and the laser seeing nothing within the goal depth
+    for RELEASE_CLEAR_S (the fruit has left its beam, and falls on past the finger tips meanwhile), for at most
+    ``harvest.grip_open_s`` + RELEASE_WAIT_S. The fruit is scored once it has come to rest (the arm goes on
+    meanwhile). Going on as soon as the fingers stood open, the arm's next move could bat a fruit still falling
+    between them out over the tree."""
 
     def initialise(self) -> None:
         self.t0 = self.cell.t_s
-        self.cell.sim.grip(False)
+        self.t_clear = math.nan  # since when the laser has seen nothing within the goal depth
+        self.cell.sim.release()
 
     def update(self) -> BT:
         cell = self.cell
         cell.phase = Phase.RELEASE
         cell.hold()
-        if not cell.sim.fingers_open and cell.t_s - self.t0 < cell.cfg.harvest.grip_open_s:
+        range_m = cell.devices.frame.laser_range_m
+        if not cell.sim.fingers_open or (range_m is not None and range_m <= cell.cfg.control.z_star_m):
+            self.t_clear = math.nan
+        elif math.isnan(self.t_clear):
+            self.t_clear = cell.t_s
+        waited = cell.t_s - self.t0 >= cell.cfg.harvest.grip_open_s + RELEASE_WAIT_S
+        if (math.isnan(self.t_clear) or cell.t_s - self.t_clear < RELEASE_CLEAR_S) and not waited:
             return BT.RUNNING
+        cell.sim.grip(False)  # back to the open angle, nearer the gripper, for the moves ahead
         s = cell.current
         if s is not None and s.apple is not None:
             cell.records[s.apple].t_released_s = cell.t_s

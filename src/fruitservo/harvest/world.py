@@ -23,7 +23,8 @@ import numpy as np
 from fruitservo.config import FruitservoConfig
 from fruitservo.geometry import Array
 from fruitservo.harvest.scene import (
-    FINGER_CLOSED_RAD, FINGER_KP_N_M_RAD, FINGER_OPEN_RAD, FINGER_PAD_M, FINGER_RIM_M, OBSTACLE, HarvestHandles,
+    FINGER_CLOSED_RAD, FINGER_KP_N_M_RAD, FINGER_OPEN_RAD, FINGER_PAD_M, FINGER_RELEASE_RAD, FINGER_RIM_M, OBSTACLE,
+    HarvestHandles,
 )
 from fruitservo.harvest.tree import DETACH_LEVER_M, Tree
 from fruitservo.sim.sensors import LaserNoise
@@ -33,6 +34,7 @@ SETTLED_RAD_S = 0.05  # fingers slower than this have closed (on the fruit, or o
 NOISE_FRAMES = 8  # the camera's sensor noise: one of these patterns of 0/1 levels on each frame
 HOLD_TORQUE_N_M = 2.0   # what a locked finger's drive holds before it gives
 HOLD_KP_N_M_RAD = 30.0  # and how stiffly
+RELEASE_RAD_S = 1.5  # how fast a release runs the fingers' targets out (``release``)
 PRESHAPE_CLEARANCE_M = 0.01  # a preshaped finger's pad passes this far outside the fruit's skin
 PLAN_CLEARANCE_M = 0.01  # a planned pose counts as touching the tree or the bin this near them (the arm, a period
                          # late and jerk-limited, follows its planned joint line only to within a few millimetres)
@@ -79,6 +81,7 @@ class HarvestSim(MujocoSim):
         self.data.ctrl[self._actuators] = FINGER_OPEN_RAD
         self.closing = False  # whether the fingers were last told to close on the fruit
         self.locked = False   # whether their drives are locked on it (``lock_fingers``)
+        self.releasing = False  # whether they are letting it go (``release``)
         mujoco.mj_forward(model, self.data)
         self._plan_model = copy.deepcopy(model)  # the planning checks' model: obstacles PLAN_CLEARANCE_M thicker
         self._plan_model.geom_margin[sorted(self._obstacles)] = PLAN_CLEARANCE_M
@@ -102,7 +105,18 @@ class HarvestSim(MujocoSim):
         """Close the fingers (each pressing with at most ``harvest.grip_torque_n_m``) or open them."""
         self._drive(FINGER_KP_N_M_RAD, self._grip_torque)
         self.data.ctrl[self._actuators] = FINGER_CLOSED_RAD if close else FINGER_OPEN_RAD
-        self.closing, self.locked = close, False
+        self.closing, self.locked, self.releasing = close, False, False
+
+    def release(self) -> None:
+        """Let the fruit go into the bin: the locked drives run their targets out at RELEASE_RAD_S to
+        FINGER_RELEASE_RAD (``_unwind``), so that the squeeze eases off over some 50 ms before the fingers part
+        and the fruit drops, rather than springing it out of the hand (opened at once, a fruit squeezed between
+        pads that touch it behind its equator shot forwards out of the bin at about 0.5 m/s)."""
+        self.closing, self.locked, self.releasing = False, False, True
+
+    def _unwind(self) -> None:
+        a = self._actuators
+        self.data.ctrl[a] = np.maximum(self.data.ctrl[a] - RELEASE_RAD_S * self.model.opt.timestep, FINGER_RELEASE_RAD)
 
     def preshape(self, radius_m: float, depth_m: float) -> None:
         """Open the fingers only as wide as a fruit of ``radius_m`` whose centre lies ``depth_m`` ahead of their
@@ -111,7 +125,7 @@ class HarvestSim(MujocoSim):
         room = FINGER_RIM_M - FINGER_PAD_M - radius_m - PRESHAPE_CLEARANCE_M  # a finger at angle t passes rim - d tan t
         self._drive(FINGER_KP_N_M_RAD, self._grip_torque)
         self.data.ctrl[self._actuators] = float(np.clip(math.atan2(room, depth_m), FINGER_OPEN_RAD, FINGER_CLOSED_RAD))
-        self.closing, self.locked = False, False
+        self.closing, self.locked, self.releasing = False, False, False
 
     def lock_fingers(self) -> None:
         """Hold the fingers on the fruit as a self-locking drive (a worm or a lead screw) whose motor stays on at
@@ -201,6 +215,8 @@ class HarvestSim(MujocoSim):
     def _after_substep(self) -> None:
         if self.locked:
             self._ratchet()
+        elif self.releasing:
+            self._unwind()
         self._watch_contacts()
         self._watch_stems()
 
