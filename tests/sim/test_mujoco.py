@@ -82,6 +82,26 @@ def test_the_rangefinder_matches_the_geometric_distance(jaka, cfg):
     pytest.fail("the laser beam never reached the apple")
 
 
+def test_a_fruit_pressed_against_the_laser_window_gives_no_reading(jaka, cfg):
+    """With the laser's origin inside the fruit (the fruit pressed against its window, as in a gripper) MuJoCo's ray
+    finds the fruit's far side from within; a rangefinder reads nothing so near, and neither does the simulated one.
+    A millimetre clear of the window it reads the millimetre."""
+    laser_free = dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg),
+                                     laser=dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg).laser,
+                                                               sigma_m=0.0, dropout=0.0))
+    with laser_free.make_sim(jaka, cfg, render=False) as sim:
+        radius = laser_free.layout.apples[0].radius_m
+        fruit = sim.model.geom(sim.handles.apple_geoms[0]).id
+        apple = sim.model.geom_bodyid[fruit]
+        site = sim.model.site(sim.handles.laser_site).id
+        beam = sim.data.site_xmat[site].reshape(3, 3)[:, 2]
+        for ahead_m, expected in ((0.6 * radius, None), (radius + 0.001, 0.001)):
+            sim.model.body_pos[apple] += sim.data.site_xpos[site] + ahead_m * beam - sim.data.geom_xpos[fruit]
+            mujoco.mj_forward(sim.model, sim.data)
+            reading = sim.sense().laser_range_m
+            assert reading == (None if expected is None else pytest.approx(expected, abs=1e-6)), (ahead_m, reading)
+
+
 def test_a_push_moves_the_apple_and_it_swings_back(jaka, cfg):
     scenario = dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg),
                                    pushes=(Push("apple0", 0.1, 0.6, (0.2, 0.0, 0.0)),))

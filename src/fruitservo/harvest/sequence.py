@@ -65,7 +65,8 @@ GRASP_CLEARANCE_M = 0.008  # the grasp's advance leaves at least this between th
 ADVANCE_GAIN_S = 5.0       # the advance's speed is this times the distance left, 1/s (at most harvest.pull_speed_m_s)
 ADVANCE_DONE_M = 0.001     # and it ends this near its end
 BACK_OFF_M = 0.08  # a move that starts wedged against the scene first backs the camera this far out along its axis
-LASER_WAIT_S = 0.2  # a grasp check waits this long for a laser reading before it takes none as nothing in the beam
+LASER_WAIT_S = 0.2  # a grasp check waits this long for a laser reading before it takes none as a fruit pressed
+                    # against the laser's window (nearer than it reads), the fingers being held open by something
 RELEASE_CLEAR_S = 0.12  # the release waits until the laser has seen no fruit for this long (from leaving the beam,
                         # a fruit falls some 70 mm more in this time, past the open fingers' tips)
 RELEASE_WAIT_S = 1.0    # and this long at most past harvest.grip_open_s
@@ -718,10 +719,10 @@ class Grasp(_Step):
         why = holds_fruit(cell)
         if why is None and elapsed < h.grip_close_s + LASER_WAIT_S:  # a dropped reading: wait for the next
             return BT.RUNNING
-        if not why:
+        if not why:  # a fruit in the hand ("") or, no reading after the wait, pressed against the window
             cell.sim.lock_fingers()
             return BT.SUCCESS
-        cell.decide(Outcome.GRASP_MISSED, why or "the laser sees nothing between the fingers")
+        cell.decide(Outcome.GRASP_MISSED, why)
         return BT.FAILURE
 
 
@@ -774,7 +775,7 @@ class Detach(_Step):
                 return BT.RUNNING
             if held is None and cell.t_s - self.t_rest < LASER_WAIT_S:  # a dropped reading: wait for the next
                 return BT.RUNNING
-            if held == "":
+            if not held:  # a fruit in the hand ("") or, no reading after the wait, pressed against the window
                 return BT.SUCCESS
             k = None if cell.current is None else cell.current.apple
             on_tree = k is not None and cell.sim.attached(k)

@@ -35,6 +35,8 @@ class MujocoSim:
         self._vadr = np.array([model.joint(j).dofadr[0] for j in handles.arm_joints])
         self._substeps = max(1, round(cfg.control.period_s / model.opt.timestep))
         self._laser_id = model.sensor(handles.laser_sensor).adr[0]
+        self._laser_site = model.site(handles.laser_site).id
+        self._fruit_geoms = np.array([model.geom(g).id for g in handles.apple_geoms])
         self._target_geom = model.geom(handles.apple_geoms[0]).id
         self._push_bodies = {name: model.body(name).id for name in handles.apple_bodies}
         self._cam_site = model.site(handles.camera_site).id
@@ -97,7 +99,13 @@ class MujocoSim:
         return SensorFrame(self.t_s, None, self._laser_reading(), q, fruit_cam, image, image_t)
 
     def _laser_reading(self) -> float | None:
-        distance = float(self.data.sensordata[self._laser_id])  # -1: the ray hit nothing
+        """The rangefinder's reading; none while a fruit is pressed against its window (MuJoCo's ray, starting
+        inside the fruit, would find the fruit's far side from within: a real rangefinder reads nothing so near)."""
+        d = self.data
+        gap = np.linalg.norm(d.geom_xpos[self._fruit_geoms] - d.site_xpos[self._laser_site], axis=1)
+        if np.any(gap <= self.model.geom_size[self._fruit_geoms, 0]):
+            return self.laser.corrupt(None, self.rng)
+        distance = float(d.sensordata[self._laser_id])  # -1: the ray hit nothing
         return self.laser.corrupt(distance if distance >= 0.0 else None, self.rng)
 
     def apply(self, qd_command_rad_s: Array) -> None:
