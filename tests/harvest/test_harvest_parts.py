@@ -11,7 +11,7 @@ from fruitservo.harvest.planner import plan_path, segment_clear
 from fruitservo.harvest.run import harvest_config, tree_for
 from fruitservo.harvest.sequence import (
     BACK_OFF_M, _pose_starts, _unreachable, approach_sigma, backed_off, camera_looking_x, clear_approach,
-    goal_unreachable, scan_pose, sighting,
+    goal_unreachable, holds_fruit, scan_pose, sighting,
 )
 from fruitservo.perception.segment import CircleFit
 from fruitservo.harvest.tree import APPLES, MIN_GAP_M, PULL_OFF_N, RADIUS_M, Bin
@@ -168,3 +168,24 @@ def test_a_small_apple_beyond_its_plausible_places_is_not_refused_from_the_scan(
     seen = sighting(circle, T_scan, cfg, None)
     assert np.linalg.norm(seen.span_m[0] - at(z_true)) < 1e-9
     assert _unreachable(SimpleNamespace(arm=jaka, cfg=cfg, q_scan=q_scan), seen) == ""
+
+
+def test_the_grasp_check_reads_the_fingers_and_the_laser():
+    """What the gripper senses decides whether it holds a fruit: two fingers held open by something and the laser
+    on something within the goal depth; no reading right after a near one is a fruit on the laser's window (held);
+    no reading after a far one tells nothing yet (None); fingers closed on nothing, or a laser seeing only what lies
+    beyond the goal depth, are no grasp, each with its reason."""
+    cfg = FruitservoConfig()
+    on_fruit, shut = np.array([0.3, 0.25, 0.35]), np.full(3, 0.9)
+
+    def check(fingers, range_m, last_m):
+        frame = SimpleNamespace(laser_range_m=range_m)
+        cell = SimpleNamespace(cfg=cfg, sim=SimpleNamespace(finger_angles_rad=fingers),
+                               devices=SimpleNamespace(frame=frame), last_range_m=last_m)
+        return holds_fruit(cell)
+
+    assert check(on_fruit, 0.014, 0.014) == ""
+    assert check(on_fruit, None, 0.002) == ""
+    assert check(on_fruit, None, 0.034) is None
+    assert "nothing nearer than 90 mm" in check(on_fruit, 0.09, 0.09)
+    assert check(shut, 0.014, 0.014).startswith("0 finger(s)")

@@ -65,8 +65,8 @@ GRASP_CLEARANCE_M = 0.008  # the grasp's advance leaves at least this between th
 ADVANCE_GAIN_S = 5.0       # the advance's speed is this times the distance left, 1/s (at most harvest.pull_speed_m_s)
 ADVANCE_DONE_M = 0.001     # and it ends this near its end
 BACK_OFF_M = 0.08  # a move that starts wedged against the scene first backs the camera this far out along its axis
-LASER_WAIT_S = 0.2  # a grasp check waits this long for a laser reading before it takes none as a fruit pressed
-                    # against the laser's window (nearer than it reads), the fingers being held open by something
+LASER_WAIT_S = 0.2  # a grasp check waits this long for a laser reading before it takes none as nothing in the beam
+WINDOW_M = 0.01     # no laser reading just after one nearer than this: a fruit on the laser's window
 RELEASE_CLEAR_S = 0.12  # the release waits until the laser has seen no fruit for this long (from leaving the beam,
                         # a fruit falls some 70 mm more in this time, past the open fingers' tips)
 RELEASE_WAIT_S = 1.0    # and this long at most past harvest.grip_open_s
@@ -203,6 +203,7 @@ class HarvestCell:
         self.commanded = False
         self.last_cycle: Cycle | None = None
         self.falling: list[tuple[int, float]] = []  # apples released and the time, until they come to rest
+        self.last_range_m = math.inf  # the laser's last reading
 
     # --- time and the arm -------------------------------------------------------------------------
     @property
@@ -231,6 +232,8 @@ class HarvestCell:
         if record is not None:
             record.phase_s[self.phase] = record.phase_s.get(self.phase, 0.0) + self.cfg.control.period_s
         self.commanded, self.last_cycle = True, cycle
+        range_m = self.devices.frame.laser_range_m
+        self.last_range_m = self.last_range_m if range_m is None else range_m
         self._score_falling()
         if self.on_cycle is not None:
             self.on_cycle(self, cycle)
@@ -668,14 +671,16 @@ def grasp_advance_m(cfg: FruitservoConfig, radius_m: float) -> float:
 def holds_fruit(cell: HarvestCell) -> str | None:
     """'' when the gripper holds a fruit, by what the robot senses: at least ``harvest.min_fingers`` fingers held open
     short of their closed angle by something, and the laser's range to something within the goal depth (a fruit
-    between the fingers, not a branch); else why not; None while the laser gives no reading to tell."""
+    between the fingers, not a branch), or no reading just after one nearer than WINDOW_M (a fruit the fingers
+    drew back against the laser's window, nearer than it reads); else why not; None while the laser gives no
+    reading to tell."""
     fingers = cell.sim.finger_angles_rad
     blocked = int(np.sum(fingers < FINGER_CLOSED_RAD - BLOCKED_SHORT_RAD))
     if blocked < cell.cfg.harvest.min_fingers:
         return f"{blocked} finger(s) closed on something, {cell.cfg.harvest.min_fingers} needed"
     range_m = cell.devices.frame.laser_range_m
-    if range_m is None:  # nothing in the beam, or a dropped reading
-        return None
+    if range_m is None:  # a fruit on the window, nothing in the beam, or a dropped reading
+        return "" if cell.last_range_m <= WINDOW_M else None
     if range_m > cell.cfg.control.z_star_m:
         return f"the fingers closed on something, but the laser sees nothing nearer than {range_m * 1000:.0f} mm"
     return ""
@@ -719,10 +724,10 @@ class Grasp(_Step):
         why = holds_fruit(cell)
         if why is None and elapsed < h.grip_close_s + LASER_WAIT_S:  # a dropped reading: wait for the next
             return BT.RUNNING
-        if not why:  # a fruit in the hand ("") or, no reading after the wait, pressed against the window
+        if why == "":
             cell.sim.lock_fingers()
             return BT.SUCCESS
-        cell.decide(Outcome.GRASP_MISSED, why)
+        cell.decide(Outcome.GRASP_MISSED, why or "the laser sees nothing between the fingers")
         return BT.FAILURE
 
 
@@ -775,7 +780,7 @@ class Detach(_Step):
                 return BT.RUNNING
             if held is None and cell.t_s - self.t_rest < LASER_WAIT_S:  # a dropped reading: wait for the next
                 return BT.RUNNING
-            if not held:  # a fruit in the hand ("") or, no reading after the wait, pressed against the window
+            if held == "":
                 return BT.SUCCESS
             k = None if cell.current is None else cell.current.apple
             on_tree = k is not None and cell.sim.attached(k)
