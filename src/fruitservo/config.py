@@ -466,8 +466,9 @@ class HarvestParams(_Validated):
     retreat_m: float = _p(0.04, NON_NEGATIVE, "after the stem gives, the camera backs off this much more, m")
     view_standoff_m: float = _p(0.22, POSITIVE, "the viewing pose, square to the row, this far short of the apple's "
                                 "scanned place, m (the servo finishes from there)")
-    carry_speed_share: float = _p(0.5, FRACTION, "the move to the bin, a fruit in the hand, runs at this share of the "
-                                  "joints' speed, acceleration and jerk limits")
+    carry_speed_share: float = _p(1.0, FRACTION, "the move to the bin, a fruit in the hand, runs at this share of the "
+                                  "joints' speed, acceleration and jerk limits (lower it for a grip that holds less "
+                                  "firmly than the simulated one)")
     retries: int = _p(1, Range(0, 10), "a target lost during the servo is tried again this many times")
     plan_time_s: float = _p(1.0, POSITIVE, "planning time allowed for a collision-free joint path (RRT-Connect) "
                             "when the straight one is blocked, s")
