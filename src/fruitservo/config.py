@@ -461,7 +461,7 @@ class HarvestParams(_Validated):
     bend_rad: float = _p(0.5, Range(0.0, 1.5), "bend-then-pull: tilt of the fruit, rad")
     twist_rad: float = _p(1.2, Range(0.0, 3.2), "twist: turn about the optical axis, rad")
     turn_speed_rad_s: float = _p(1.0, POSITIVE, "angular speed of the bend or twist, rad/s")
-    pull_speed_m_s: float = _p(0.15, POSITIVE, "speed of the pull, m/s")
+    pull_speed_m_s: float = _p(0.3, POSITIVE, "speed of the pull, m/s")
     pull_distance_m: float = _p(0.06, POSITIVE, "the pull gives up (stem held) after this much travel, m")
     retreat_m: float = _p(0.04, NON_NEGATIVE, "after the stem gives, the camera backs off this much more, m")
     view_standoff_m: float = _p(0.22, POSITIVE, "the viewing pose, square to the row, this far short of the apple's "

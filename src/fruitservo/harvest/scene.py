@@ -44,9 +44,9 @@ FINGER_PAD_M = 0.008          # the rubber pad's radius (a capsule round the fin
 FINGER_RIM_M = 0.055          # the hinges' distance from the optical axis
 FINGER_OPEN_RAD = -0.25       # finger angle when open (negative: outwards): the tips 80 mm off the axis, at the
                               # image's corners
-FINGER_RELEASE_RAD = -0.9    # over the bin they open this wide: the finger below, which carries the fruit's weight,
-                              # drops away steeply (opened only to FINGER_OPEN_RAD it was a ramp the fruit rolled down and
-                              # off, out over the bin's far wall); its tip stays some 30 mm above the bin's rim
+FINGER_RELEASE_RAD = -0.9     # over the bin they open this wide: the finger below, which carries the fruit's
+                              # weight, drops away steeply (opened only to FINGER_OPEN_RAD it was a ramp the fruit
+                              # rolled down and off, out over the bin's far wall); its tip stays ~30 mm above the rim
 FINGER_CLOSED_RAD = 0.9       # the actuator's target when closing (the fruit stops it first)
 FINGER_KP_N_M_RAD = 4.0
 STEM_SWING_RAD = 0.6
