@@ -62,10 +62,14 @@ def test_a_projected_point_lands_where_it_renders(jaka, cfg):
         assert abs(xs.mean() + int(u) - 15 - u) < 1.0 and abs(ys.mean() + int(v) - 15 - v) < 1.0
 
 
+def _laser_free(jaka, cfg):
+    """The paper's scenario with a laser that neither adds noise nor drops readings."""
+    scenario = sim_scenario("paper-nonsingular", jaka, cfg)
+    return dataclasses.replace(scenario, laser=dataclasses.replace(scenario.laser, sigma_m=0.0, dropout=0.0))
+
+
 def test_the_rangefinder_matches_the_geometric_distance(jaka, cfg):
-    laser_free = dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg),
-                                     laser=dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg).laser,
-                                                               sigma_m=0.0, dropout=0.0))
+    laser_free = _laser_free(jaka, cfg)
     with laser_free.make_sim(jaka, cfg, render=False) as sim:
         radius = laser_free.layout.apples[0].radius_m
         for step in range(40):  # walk the camera sideways until the beam crosses the apple
@@ -86,9 +90,7 @@ def test_a_fruit_pressed_against_the_laser_window_gives_no_reading(jaka, cfg):
     """With the laser's origin inside the fruit (the fruit pressed against its window, as in a gripper) MuJoCo's ray
     finds the fruit's far side from within; a rangefinder reads nothing so near, and neither does the simulated one.
     A millimetre clear of the window it reads the millimetre."""
-    laser_free = dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg),
-                                     laser=dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg).laser,
-                                                               sigma_m=0.0, dropout=0.0))
+    laser_free = _laser_free(jaka, cfg)
     with laser_free.make_sim(jaka, cfg, render=False) as sim:
         radius = laser_free.layout.apples[0].radius_m
         fruit = sim.model.geom(sim.handles.apple_geoms[0]).id
