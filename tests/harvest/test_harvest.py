@@ -136,6 +136,28 @@ def test_locked_fingers_go_on_pressing_where_the_fruit_gives_way(jaka, cfg):
     assert least and min(least) >= 0.95 * cfg.harvest.grip_torque_n_m, min(least)
 
 
+def test_a_locked_finger_does_not_give_way_under_the_fruit_on_the_way_to_the_bin(jaka, cfg):
+    """The finger below carries the fruit, and on the way to the bin the swing presses the fruit into it; its
+    self-locking gear holds (it opens no further than its drive's stiffness yields at the holding torque). A 45 mm
+    apple of seed 9's tree, harvested alone: with a gear that gave at 2 N m, the finger below was pressed 0.38 rad
+    open on the way and the fruit hung on the two fingers above."""
+    from fruitservo.harvest.world import HOLD_KP_N_M_RAD, HOLD_TORQUE_N_M
+
+    tree = tree_for(cfg, PICKED_SEED)
+    apple = tree.apples[3]
+    tree = dataclasses.replace(tree, apples=(apple,), layout=dataclasses.replace(tree.layout, apples=(apple.spec,)))
+    angles = []
+
+    def watch(cell, _cycle):
+        if cell.sim.locked and cell.phase in (Phase.DETACH, Phase.PLACE):
+            angles.append(cell.sim.finger_angles_rad)
+
+    result = harvest(jaka, cfg, tree, on_cycle=watch)
+    assert result.records[0].outcome is Outcome.PICKED, result.records[0].reason
+    opened = np.max(angles[0] - np.min(angles, axis=0))
+    assert opened <= HOLD_TORQUE_N_M / HOLD_KP_N_M_RAD, opened
+
+
 def test_the_released_fruit_drops_into_the_bin_and_is_clear_of_the_fingers_before_the_arm_moves_on(jaka, cfg):
     """Over the bin the fingers ease off their squeeze and open wide, and the arm stays still until the fruit has
     left them: it drops out of the hand moving less sideways (opened at once to the servo's angle, the squeeze

@@ -32,7 +32,8 @@ from fruitservo.sim.world import MujocoSim
 
 SETTLED_RAD_S = 0.05  # fingers slower than this have closed (on the fruit, or on nothing)
 NOISE_FRAMES = 8  # the camera's sensor noise: one of these patterns of 0/1 levels on each frame
-HOLD_TORQUE_N_M = 2.0   # what a locked finger's drive holds before it gives
+HOLD_TORQUE_N_M = 6.0   # what a locked finger's gear holds before it gives: a self-locking worm holds many times its
+                        # motor's torque (at 2 N m the finger below, which carries the fruit, gave way in the carry)
 HOLD_KP_N_M_RAD = 30.0  # and how stiffly
 RELEASE_RAD_S = 1.5  # how fast a release runs the fingers' targets out (``release``)
 PRESHAPE_CLEARANCE_M = 0.01  # a preshaped finger's pad passes this far outside the fruit's skin
