@@ -217,6 +217,28 @@ def test_an_apple_out_of_reach_is_skipped_with_its_reason(jaka, cfg):
     assert not out.phase_s  # decided before the arm moved for it
 
 
+def test_an_apple_knocked_off_its_stem_before_its_turn_ends_dropped_with_how(jaka, cfg):
+    """A stem that gives way while its apple is not the one in hand (the arm, the gripper or the fruit in it knocked
+    it off; here its weld is broken while the first apple is servoed) is the harvest's doing: that apple ends
+    dropped, saying when and during what, whatever the harvest then tried on it (it had been scored "lost" or
+    "unreachable" by that later try)."""
+    tree = tree_for(cfg, PICKED_SEED, n_apples=2)
+    knocked = []
+
+    def watch(cell, _cycle):
+        if cell.phase is Phase.SERVO and not knocked:
+            other = 1 - cell.current.apple
+            cell.sim.data.eq_active[cell.sim.model.equality(f"stem{other}_weld").id] = 0
+            knocked.append(other)
+
+    result = harvest(jaka, cfg, tree, on_cycle=watch)
+    _accounted(result)
+    (other,) = knocked
+    record = result.records[other]
+    assert record.outcome is Outcome.DROPPED, (record.outcome, record.reason)
+    assert record.reason.startswith("knocked off its stem") and f"apple {1 - other}'s servo" in record.reason, record.reason
+
+
 class _BlindSpell(EngineDevices):
     """For ``length_s`` once the servo has run ``after_s`` the camera sees no fruit: a grey frame with its sensor
     noise (a frame that changes, as a camera's does: not a frozen camera)."""

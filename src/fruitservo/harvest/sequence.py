@@ -133,6 +133,7 @@ class AppleRecord:
     t_released_s: float = math.nan  # when the fingers had opened over the bin
     t_end_s: float = math.nan       # when its outcome was decided
     servo_error_mm: float = math.nan  # the fruit's offset from the goal when the servo stopped
+    knocked_off: str = ""  # how its stem gave way while it was not the apple in hand ('' if it did not)
 
 
 def camera_looking_x() -> Array:
@@ -204,6 +205,7 @@ class HarvestCell:
         self.last_cycle: Cycle | None = None
         self.falling: list[tuple[int, float]] = []  # apples released and the time, until they come to rest
         self.last_range_m = math.inf  # the laser's last reading
+        self._on_stem = [sim.attached(k) for k in range(len(self.records))]  # the score keeper's view of the stems
 
     # --- time and the arm -------------------------------------------------------------------------
     @property
@@ -234,10 +236,23 @@ class HarvestCell:
         self.commanded, self.last_cycle = True, cycle
         range_m = self.devices.frame.laser_range_m
         self.last_range_m = self.last_range_m if range_m is None else range_m
+        self._note_knocked_off()
         self._score_falling()
         if self.on_cycle is not None:
             self.on_cycle(self, cycle)
         return cycle
+
+    def _note_knocked_off(self) -> None:
+        """An apple whose stem gives way while it is not the apple in hand was knocked off the tree (by the arm, the
+        gripper or the fruit in it): the score keeper notes it, and it ends dropped unless it is picked after all (one
+        caught in the canopy can be). The robot does not know: it may still go for it, as it saw it in the scan."""
+        held = None if self.current is None else self.current.apple
+        for k, on_stem in enumerate(self._on_stem):
+            if on_stem and not self.sim.attached(k):
+                self._on_stem[k] = False
+                if k != held:
+                    during = f"apple {held}'s {self.phase}" if held is not None else str(self.phase)
+                    self.records[k].knocked_off = f"knocked off its stem at {self.t_s:.2f} s, during {during}"
 
     def _score_falling(self) -> None:
         """Apples released over the bin are scored once they have come to rest: in the bin picked, else dropped."""
@@ -276,8 +291,11 @@ class HarvestCell:
             self.phantoms.append(f"{outcome}: {reason}")
 
     def decide_apple(self, k: int, outcome: Outcome, reason: str) -> None:
-        """Apple ``k`` ends as ``outcome`` (once: the first decision stands)."""
+        """Apple ``k`` ends as ``outcome`` (once: the first decision stands); one knocked off its stem ends dropped
+        unless it was picked after all, the harvest's own reason kept after how it came off."""
         record = self.records[k]
+        if record.knocked_off and outcome is not Outcome.PICKED:
+            outcome, reason = Outcome.DROPPED, f"{record.knocked_off}; then {reason}"
         if record.outcome is None:
             record.outcome, record.reason, record.t_end_s = outcome, reason, self.t_s
 
@@ -882,7 +900,7 @@ class Recover(_Step):
 
 class Finish(_Step):
     """The harvest's end: once the last released apple has come to rest, every apple without an outcome was
-    never seen (hidden) or never tried."""
+    never seen (hidden) or never tried (dropped, if it was knocked off its stem)."""
 
     def update(self) -> BT:
         cell = self.cell
@@ -891,9 +909,8 @@ class Finish(_Step):
             return BT.RUNNING
         for r in cell.records:
             if r.outcome is None:
-                r.outcome = Outcome.HIDDEN if not r.seen else Outcome.LOST
-                r.reason = "never seen from the scan pose" if not r.seen else "seen but never tried"
-                r.t_end_s = cell.t_s
+                cell.decide_apple(r.index, Outcome.HIDDEN if not r.seen else Outcome.LOST,
+                                  "never seen from the scan pose" if not r.seen else "seen but never tried")
         return BT.SUCCESS
 
 
