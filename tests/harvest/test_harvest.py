@@ -184,6 +184,26 @@ def test_the_released_fruit_drops_into_the_bin_and_is_clear_of_the_fingers_befor
     assert touching_when_moving and not any(touching_when_moving)
 
 
+def test_a_fruit_that_falls_out_on_the_way_to_the_bin_is_told_from_one_released_beside_it(jaka, cfg):
+    """The score says whether a fruit outside the bin fell out of the hand on the way (no finger touched it as the
+    release began) or was released and landed beside the bin; here it is taken out of the hand half way."""
+    moved = []
+
+    def watch(cell, _cycle):
+        sim = cell.sim
+        if cell.phase is Phase.PLACE and not moved and sim.fingers_on(0):
+            joint = sim.model.joint("apple0_free")
+            sim.data.qpos[joint.qposadr[0]:joint.qposadr[0] + 3] = [0.3, 0.6, 0.1]  # on the ground, away from the bin
+            sim.data.qvel[joint.dofadr[0]:joint.dofadr[0] + 6] = 0.0
+            moved.append(cell.t_s)
+
+    result = harvest(jaka, cfg, _one_apple(cfg), on_cycle=watch)
+    _accounted(result)
+    (record,) = result.records
+    assert moved and record.outcome is Outcome.DROPPED, record.reason
+    assert record.reason.startswith("fell out of the hand on the way to the bin"), record.reason
+
+
 def test_a_stem_stronger_than_the_grip_is_held_and_the_arm_ends_at_rest(jaka, cfg):
     result = harvest(jaka, cfg, _one_apple(cfg, pull_off_n=500.0))
     _accounted(result)

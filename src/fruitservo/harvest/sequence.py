@@ -134,6 +134,7 @@ class AppleRecord:
     t_end_s: float = math.nan       # when its outcome was decided
     servo_error_mm: float = math.nan  # the fruit's offset from the goal when the servo stopped
     knocked_off: str = ""  # how its stem gave way while it was not the apple in hand ('' if it did not)
+    in_hand_at_release: bool = True  # the score keeper's: whether a finger touched it as the release began
 
 
 def camera_looking_x() -> Array:
@@ -265,7 +266,8 @@ class HarvestCell:
             if self.sim.tree.bin.holds(p):
                 self.decide_apple(k, Outcome.PICKED, "in the bin")
             else:
-                self.decide_apple(k, Outcome.DROPPED, f"released, came to rest outside the bin at ({p[0]:.2f}, "
+                how = "released" if self.records[k].in_hand_at_release else "fell out of the hand on the way to the bin"
+                self.decide_apple(k, Outcome.DROPPED, f"{how}, came to rest outside the bin at ({p[0]:.2f}, "
                                                       f"{p[1]:.2f}, {p[2]:.2f}) m")
 
     def follow(self, move: JointMove) -> Cycle:
@@ -842,9 +844,12 @@ class Release(_Step):
     between them out over the tree."""
 
     def initialise(self) -> None:
-        self.t0 = self.cell.t_s
+        cell = self.cell
+        self.t0 = cell.t_s
         self.t_clear = math.nan  # since when the laser has seen nothing within the goal depth
-        self.cell.sim.release()
+        if cell.record is not None:  # for the score: a fruit no finger touches now fell out on the way
+            cell.record.in_hand_at_release = cell.sim.fingers_on(cell.record.index) > 0
+        cell.sim.release()
 
     def update(self) -> BT:
         cell = self.cell
