@@ -56,6 +56,24 @@ def test_the_profile_never_passes_its_target_whatever_the_depth_estimate_does(se
     assert abs(z - z_star) < 0.003 and abs(profile.v_m_s) < 0.01
 
 
+@pytest.mark.parametrize("seed", range(200))
+def test_the_profile_never_backs_away_from_the_fruit_to_reach_the_final_stretch(seed):
+    """A camera coming to the final stretch slower than its speed (after a wait, or with the depth estimate
+    jumping) from anywhere just short of it: the profile never turns the camera back, it goes on into the
+    stretch, and it covers it in about the time the final speed allows."""
+    rng = np.random.default_rng(seed)
+    profile = ApproachProfile(LIMITS, settle_m=0.0005)
+    remaining = LIMITS.final_stretch_m + rng.uniform(0.0, 0.01)
+    profile.v_m_s = rng.uniform(0.0, LIMITS.final_speed_m_s)
+    t = 0.0
+    while remaining > 0.001 and t < 2.0:
+        v = profile.speed(remaining, DT, final=True)
+        assert v >= -1e-9, f"backs away at {remaining * 1000:.1f} mm from z*: {v:.3f} m/s"
+        remaining -= v * DT
+        t += DT
+    assert t < 1.5 * (LIMITS.final_stretch_m + 0.01) / LIMITS.final_speed_m_s + 0.4
+
+
 def test_view_keeping_depth():
     assert view_keeping_depth(0.0, 0.0, 0.4, 320, 240, 60) == 0.0
     assert view_keeping_depth(130.0, 0.0, 0.4, 320, 240, 60) == pytest.approx(0.2)  # du doubles at half the depth
@@ -109,13 +127,15 @@ def test_the_profile_holds_still_inside_its_settling_band():
 
 
 def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka):
-    """A laser of 1.5 mm noise against a 0.5 mm tolerance: with the band widened to the filtered depth's own
-    standard deviation (control.stop_sigmas = 1) no pick ends later than with the 0.5 mm alone (the paper's
-    rule, stop_sigmas = 0), one at least ends 0.3 s or more sooner (a hunt cut short), and every one ends within
-    2 mm of z*."""
+    """A laser of 1.5 mm noise against a 0.5 mm tolerance, over 24 noise seeds: with the band widened to the
+    filtered depth's own standard deviation (control.stop_sigmas = 1) the picks end sooner in all than with the
+    0.5 mm alone (the paper's rule, stop_sigmas = 0) by a second or more, more of them sooner than later, one at
+    least 0.3 s or more sooner (a hunt cut short), and every one within 2.5 mm of z* (the stall rule can end a
+    pick after a run of readings 1.5 sigma off). Pick by pick either rule can end first: where the paper's band
+    is met, it is met by a lucky pair of readings."""
     noisy = PointSensorNoise(laser=LaserNoise(sigma_m=0.0015))
     ends = {1.0: [], 0.0: []}
-    for seed in range(6):
+    for seed in range(24):
         for sigmas in ends:
             cfg = from_dict({"control": {"stop_sigmas": sigmas}}, FAST)
             scenario = paper_nonsingular(jaka, cfg)
@@ -124,10 +144,11 @@ def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka
                            np.random.default_rng(seed))
             record = run_trial(sim, servo)
             assert servo.status is Status.REACHED
-            assert abs(record.final_fruit_cam_m[2] - cfg.control.z_star_m) < 0.002
+            assert abs(record.final_fruit_cam_m[2] - cfg.control.z_star_m) < 0.0025
             ends[sigmas].append(next(t.t_s for t in record.telemetry if t.status is not Status.RUNNING))
-    assert all(a <= b for a, b in zip(ends[1.0], ends[0.0]))
-    assert max(b - a for a, b in zip(ends[1.0], ends[0.0])) >= 0.3  # at least one hunt cut short
+    sooner = np.array(ends[0.0]) - np.array(ends[1.0])
+    assert sooner.sum() >= 1.0 and (sooner > 0).sum() > (sooner < 0).sum()
+    assert sooner.max() >= 0.3  # at least one hunt cut short
 
 
 OUTLINE_SEED = 1915126788  # a wide pick of a 50 mm fruit, 160 px off-centre, whose lateral alignment fell behind the

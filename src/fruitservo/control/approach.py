@@ -9,7 +9,10 @@ replaces eq. 8 by the fastest approach the camera's Cartesian limits allow:
     |v_z| <= v_max, |dv_z/dt| <= a_max, |d^2 v_z/dt^2| <= j_max,
 
 with a gentle final stretch: the profile first aims at d = d_slow with v_z = v_slow, then covers
-the last d_slow at no more than v_slow. Ruckig computes the profile; it is recomputed every cycle
+the last d_slow at no more than v_slow. A camera just short of the stretch and slower than v_slow
+(after a wait, or where the depth estimate jumped) starts the stretch where it is: aimed at the
+stretch's start, the time-optimal profile would first slow down, even back away from the fruit, to
+gain a run-up to v_slow there. Ruckig computes the profile; it is recomputed every cycle
 from the measured depth (which improves as the radius gives way to the laser) and the profile's
 own speed and acceleration, so v_z never jumps even when the depth estimate does.
 
@@ -31,6 +34,7 @@ from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError
 
 from fruitservo.config import FastParams
 
+SPEED_EPS = 1e-6  # m/s: speeds closer than this count as equal
 SETTLED_RESUME = 2.0  # once settled, the profile drives again only past this many times the settling band
 
 
@@ -87,12 +91,15 @@ class ApproachProfile:
         accel = min(lim.accel_m_s2, 1.0 / accel_share) if accel_share > 0.0 else lim.accel_m_s2
         final_speed = min(lim.final_speed_m_s, speed)
         # The profile runs on p = -d, moving towards 0 (so that v_z = dp/dt).
-        slow = final and remaining_m > lim.final_stretch_m
         inp.current_position = [-remaining_m]
-        inp.target_position = [-lim.final_stretch_m if slow else 0.0]
-        inp.target_velocity = [final_speed if slow else 0.0]
-        inp.max_velocity = [final_speed if final and not slow else speed]
         inp.max_acceleration = [accel]
+        if final and remaining_m > lim.final_stretch_m:  # to the final stretch, arriving at its speed
+            inp.target_position, inp.target_velocity, inp.max_velocity = [-lim.final_stretch_m], [final_speed], [speed]
+            if self._calculate(inp) and self._runs_up_to_the_stretch(final_speed):
+                return self._sample(dt_s)
+            # too near the stretch to gain anything by aiming at its start: the final stretch starts here
+        inp.target_position, inp.target_velocity = [0.0], [0.0]
+        inp.max_velocity = [final_speed if final else speed]
         return self._advance(inp, dt_s)
 
     def brake(self, dt_s: float) -> float:
@@ -100,15 +107,31 @@ class ApproachProfile:
         return self._advance(self._stop, dt_s)
 
     def _advance(self, inp: InputParameter, dt_s: float) -> float:
+        if not self._calculate(inp):  # not expected inside the limits: stop the approach
+            self.reset()
+            return 0.0
+        return self._sample(dt_s)
+
+    def _runs_up_to_the_stretch(self, final_speed: float) -> bool:
+        """Whether the profile just calculated (to the final stretch's start, at its speed) is worth taking: faster than
+        the final speed somewhere before the stretch, and never slower on the way than both its start and its end (a
+        camera just short of the stretch and slower than its speed would first slow down, even back away, to gain a
+        run-up to it)."""
+        v = self._trajectory.profiles[0][0].v  # the speed at each phase's ends: its extremes among them
+        return max(v) > final_speed + SPEED_EPS and min(v) >= min(self.v_m_s, final_speed) - SPEED_EPS
+
+    def _calculate(self, inp: InputParameter) -> bool:
+        """The profile from the present speed and acceleration to ``inp``'s target; whether Ruckig found one."""
         inp.current_velocity = [self.v_m_s]
         inp.current_acceleration = [self.a_m_s2]
         try:
             result = self._ruckig.calculate(inp, self._trajectory)
         except RuckigError:
             result = Result.Error
-        if result not in (Result.Working, Result.Finished):  # not expected inside the limits: stop the approach
-            self.reset()
-            return 0.0
+        return result in (Result.Working, Result.Finished)
+
+    def _sample(self, dt_s: float) -> float:
+        """Step ``dt_s`` along the profile just calculated: its speed, m/s."""
         _, velocity, acceleration = self._trajectory.at_time(min(dt_s, self._trajectory.duration))
         self.v_m_s, self.a_m_s2 = float(velocity[0]), float(acceleration[0])
         return self.v_m_s
