@@ -71,7 +71,6 @@ class HarvestSim(MujocoSim):
         self._obstacles = {model.geom(g).id for g in handles.obstacle_geoms}
         self._parts = {g for g in range(model.ngeom) if model.geom_contype[g] & OBSTACLE}
         self._apple_of_geom = {int(g): k for k, g in enumerate(self._apples)}
-        self.detached_s = np.full(n, np.nan)  # when each stem gave way
         self.peak_force_n = np.zeros(n)       # largest contact force on each fruit, any contact
         self.peak_grip_n = np.zeros(n)        # largest force of one finger on each fruit
         self.peak_load = np.zeros(n)          # largest stem load (1: it gives way)
@@ -258,7 +257,6 @@ class HarvestSim(MujocoSim):
             self.peak_load[k] = max(self.peak_load[k], load)
             if load >= 1.0:
                 d.eq_active[weld] = 0
-                self.detached_s[k] = self.t_s
 
 
 def _name(model: mujoco.MjModel, geom: int) -> str:
