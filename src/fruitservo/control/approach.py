@@ -12,7 +12,10 @@ with a gentle final stretch: the profile first aims at d = d_slow with v_z = v_s
 the last d_slow at no more than v_slow. A camera just short of the stretch and slower than v_slow
 (after a wait, or where the depth estimate jumped) starts the stretch where it is: aimed at the
 stretch's start, the time-optimal profile would first slow down, even back away from the fruit, to
-gain a run-up to v_slow there. Ruckig computes the profile; it is recomputed every cycle
+gain a run-up to v_slow there. One that comes to the stretch faster than v_slow and still decelerating
+(the depth reading jumped nearer) is slowed to v_slow on Ruckig's velocity profile, where it can still
+stop by z* after it: aimed at rest with v_slow as its limit, Ruckig would first brake under the limit as
+hard as the jerk allows, to a standstill and backwards. Ruckig computes the profile; it is recomputed every cycle
 from the measured depth (which improves as the radius gives way to the laser) and the profile's
 own speed and acceleration, so v_z never jumps even when the depth estimate does.
 
@@ -48,6 +51,15 @@ def view_keeping_depth(du_px: float, dv_px: float, z_m: float, half_width_px: fl
     return z_m * max((abs(du_px) + r_px) / room_u, (abs(dv_px) + r_px) / room_v)
 
 
+def stopping_distance(v_m_s: float, accel_m_s2: float, jerk_m_s3: float) -> float:
+    """How far a camera at ``v_m_s`` and no acceleration travels to rest under the acceleration and jerk limits, m: the
+    braking is symmetric in time, so its mean speed is v / 2, over T = 2 sqrt(v / j) where the acceleration limit is not
+    reached (v j <= a^2) and T = v / a + a / j where it is."""
+    v = max(v_m_s, 0.0)
+    duration = 2.0 * math.sqrt(v / jerk_m_s3) if v * jerk_m_s3 <= accel_m_s2**2 else v / accel_m_s2 + accel_m_s2 / jerk_m_s3
+    return 0.5 * v * duration
+
+
 class ApproachProfile:
     """Online time-optimal approach speed, with its state (the last speed and acceleration it gave)."""
 
@@ -55,14 +67,15 @@ class ApproachProfile:
         """``settle_m``: this close to the target the profile brakes to rest rather than chase the depth's noise."""
         self.limits, self.settle_m = limits, settle_m
         self._ruckig, self._trajectory = Ruckig(1), Trajectory(1)
-        self._input, self._stop = InputParameter(1), InputParameter(1)
-        self._stop.control_interface = ControlInterface.Velocity
-        for inp in (self._input, self._stop):
+        self._input, self._stop, self._slow = InputParameter(1), InputParameter(1), InputParameter(1)
+        for inp in (self._stop, self._slow):  # speed targets only, no position
+            inp.control_interface = ControlInterface.Velocity
+            inp.current_position = [0.0]
+        for inp in (self._input, self._stop, self._slow):
             inp.max_velocity = [limits.speed_m_s]
             inp.max_acceleration = [limits.accel_m_s2]
             inp.max_jerk = [limits.jerk_m_s3]
             inp.target_velocity, inp.target_acceleration = [0.0], [0.0]
-        self._stop.current_position = [0.0]  # braking needs no position
         self.reset()
 
     def reset(self) -> None:
@@ -98,6 +111,8 @@ class ApproachProfile:
             if self._calculate(inp) and self._runs_up_to_the_stretch(final_speed):
                 return self._sample(dt_s)
             # too near the stretch to gain anything by aiming at its start: the final stretch starts here
+        if final and self.v_m_s > final_speed + SPEED_EPS and self._slows_in_time(final_speed, accel, remaining_m):
+            return self._sample(dt_s)
         inp.target_position, inp.target_velocity = [0.0], [0.0]
         inp.max_velocity = [final_speed if final else speed]
         return self._advance(inp, dt_s)
@@ -111,6 +126,18 @@ class ApproachProfile:
             self.reset()
             return 0.0
         return self._sample(dt_s)
+
+    def _slows_in_time(self, final_speed: float, accel: float, remaining_m: float) -> bool:
+        """Whether the camera, come into the final stretch faster than its speed, can slow to it and still stop by the
+        goal; if so the profile just calculated is that slowing down. (Aimed at rest with the stretch's speed as its
+        limit, the profile would first brake under the limit as hard as the jerk allows, down to a standstill and
+        even backing away, before running up again.)"""
+        slow = self._slow
+        slow.target_velocity, slow.max_acceleration = [final_speed], [accel]
+        if not self._calculate(slow):
+            return False
+        slowing_m = float(self._trajectory.at_time(self._trajectory.duration)[0][0])
+        return slowing_m + stopping_distance(final_speed, accel, self.limits.jerk_m_s3) <= remaining_m
 
     def _runs_up_to_the_stretch(self, final_speed: float) -> bool:
         """Whether the profile just calculated (to the final stretch's start, at its speed) is worth taking: faster than
