@@ -243,6 +243,8 @@ class LimitParams(_Validated):
     joint_jerk_rad_s3: float = _p(150.0, POSITIVE, "joint jerk limit of every command, rad/s^3 (all joints; JAKA "
                                   "publishes speeds only: full acceleration within one 40 ms cycle)")
     joint_margin_rad: float = _p(0.05, NON_NEGATIVE, "stop this close to a joint position limit, rad")
+    fruit_clearance_m: float = _p(0.005, NON_NEGATIVE, "stop where the camera, braking, would come to rest nearer "
+                                  "the fruit's surface than this (or past z* by more), m")
     lost_timeout_s: float = _p(0.3, POSITIVE, "no fruit observation this long means the target is lost, s")
     hidden_by_arm_s: float = _p(1.0, NON_NEGATIVE, "while the arm model says the arm's own links hide the fruit, the "
                                 "servo goes on towards where it was last seen for at most this long, s (0: it slows "

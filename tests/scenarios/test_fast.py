@@ -186,6 +186,24 @@ def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka
     assert sooner.max() >= 0.3  # at least one hunt cut short
 
 
+OVERRUN_SEED = 3634486938  # a wide pick of a 43.5 mm fruit whose arm, its lateral motion growing, cannot follow the
+# approach's deceleration: at 0895226 the camera ran on past z* to 15.8 mm inside the fruit, lost it, and stopped
+
+
+def test_a_camera_that_cannot_stop_short_of_the_fruit_stops_before_it_reaches_it(jaka):
+    """Where the arm cannot brake the camera as fast as the approach slows (the speed of its joints, not the camera's,
+    sets how long braking takes), the servo stops as soon as braking after the next command would bring the camera to
+    rest nearer the fruit than its radius and ``limits.fruit_clearance_m``: it says so, and the camera stays outside
+    the fruit."""
+    scenario = point_scenario("wide", jaka, FAST, OVERRUN_SEED, randomize=True)
+    servo = Servo(jaka, FAST)
+    record = run_trial(scenario.point_sim(jaka, FAST), servo)
+    assert servo.status is Status.LIMIT
+    assert "cannot stop short of the fruit" in record.telemetry[-1].detail
+    nearest = min(float(np.linalg.norm(c)) for c in record.fruit_cam_m)
+    assert nearest > scenario.fruit_radius_m + 0.002
+
+
 OUTLINE_SEED = 1915126788  # a wide pick of a 50 mm fruit, 160 px off-centre, whose lateral alignment fell behind the
 # approach: the fruit overfilled the image before the laser's spot reached it, and was lost
 

@@ -66,7 +66,7 @@ class Status(enum.StrEnum):
     REACHED = "reached"
     TARGET_LOST = "target lost"
     SENSOR_FAULT = "sensor fault"
-    LIMIT = "limit"
+    LIMIT = "limit"  # a joint, or the camera nearing the fruit, cannot stop inside its margin
     TIMEOUT = "timeout"
     UNREACHABLE = "unreachable"  # decided before moving: no allowed pose puts the camera at the goal
     BLOCKED = "blocked"  # decided before moving: the goal is in reach, the servo's path to it crosses a joint limit
@@ -661,6 +661,11 @@ class Servo:
         if joint is not None:
             self._limiter.undo()
             return self._limit_stop(t_s, joint, record)
+        near_m = self._rest_too_near_the_fruit(q)
+        if near_m is not None:
+            self._limiter.undo()
+            return self._brake(t_s, Status.LIMIT, f"the camera cannot stop short of the fruit: braking after this command, "
+                               f"it would come to rest {near_m * 1000:.0f} mm from its centre", record)
         return qd.copy(), Telemetry(
             t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
             sigma_min=sol.sigma_min, lam=sol.lam, radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m,
@@ -895,6 +900,20 @@ class Servo:
         stop_at = q + self._qd * (ctl.actuation_delay_cycles * self._dt_s) + self._limiter.stopping_travel()
         bad = np.flatnonzero((stop_at < lim.q_min_rad + margin) | (stop_at > lim.q_max_rad - margin))
         return int(bad[0]) if bad.size else None
+
+    def _rest_too_near_the_fruit(self, q: Array) -> float | None:
+        """Where the camera would come to rest braking after the command about to be sent (as ``_joint_near_limit``),
+        its distance from the fruit's centre as last seen, m, if that is nearer than the fruit's radius plus
+        ``limits.fruit_clearance_m`` or z* less it (for a fruit nearly as large as z*), else None. An arm that
+        cannot follow the approach's deceleration (the lateral motion taking its share of the joints'
+        acceleration) would otherwise carry the camera on past z* into the fruit."""
+        if self._fruit_base_m is None:
+            return None
+        ctl, clearance = self.cfg.control, self.cfg.limits.fruit_clearance_m
+        rest_at = q + self._qd * (ctl.actuation_delay_cycles * self._dt_s) + self._limiter.stopping_travel()
+        camera_m = (self.arm.T_base_ee(rest_at) @ self.T_ee_cam)[:3, 3]
+        distance = float(np.linalg.norm(self._fruit_base_m - camera_m))
+        return distance if distance < min(self.fruit_radius_m + clearance, ctl.z_star_m - clearance) else None
 
     def _brake(self, t_s: float, status: Status, detail: str, record: dict | None = None) -> tuple[Array, Telemetry]:
         """Brake towards rest inside the acceleration limit; a final status sticks until reset."""
