@@ -894,24 +894,28 @@ class Servo:
         return self._brake(t_s, Status.LIMIT, f"{self.arm.joint_names[joint]} cannot stop inside its position margin",
                            record)
 
+    def _rest_joints(self, q: Array) -> Array:
+        """The joint angles at which the arm comes to rest if it brakes after the command about to be sent: the
+        command already sent runs its actuation delay first, then the limiter's own braking travel."""
+        return q + self._qd * (self.cfg.control.actuation_delay_cycles * self._dt_s) + self._limiter.stopping_travel()
+
     def _joint_near_limit(self, q: Array) -> int | None:
         """First joint whose braking distance at the current command reaches its position margin."""
-        lim, margin, ctl = self.arm.limits, self.cfg.limits.joint_margin_rad, self.cfg.control
-        stop_at = q + self._qd * (ctl.actuation_delay_cycles * self._dt_s) + self._limiter.stopping_travel()
+        lim, margin = self.arm.limits, self.cfg.limits.joint_margin_rad
+        stop_at = self._rest_joints(q)
         bad = np.flatnonzero((stop_at < lim.q_min_rad + margin) | (stop_at > lim.q_max_rad - margin))
         return int(bad[0]) if bad.size else None
 
     def _rest_too_near_the_fruit(self, q: Array) -> float | None:
-        """Where the camera would come to rest braking after the command about to be sent (as ``_joint_near_limit``),
-        its distance from the fruit's centre as last seen, m, if that is nearer than the fruit's radius plus
+        """Where the camera would come to rest braking after the command about to be sent (``_rest_joints``): its
+        distance from the fruit's centre as last seen, m, if that is nearer than the fruit's radius plus
         ``limits.fruit_clearance_m`` or z* less it (for a fruit nearly as large as z*), else None. An arm that
         cannot follow the approach's deceleration (the lateral motion taking its share of the joints'
         acceleration) would otherwise carry the camera on past z* into the fruit."""
         if self._fruit_base_m is None:
             return None
         ctl, clearance = self.cfg.control, self.cfg.limits.fruit_clearance_m
-        rest_at = q + self._qd * (ctl.actuation_delay_cycles * self._dt_s) + self._limiter.stopping_travel()
-        camera_m = (self.arm.T_base_ee(rest_at) @ self.T_ee_cam)[:3, 3]
+        camera_m = (self.arm.T_base_ee(self._rest_joints(q)) @ self.T_ee_cam)[:3, 3]
         distance = float(np.linalg.norm(self._fruit_base_m - camera_m))
         return distance if distance < min(self.fruit_radius_m + clearance, ctl.z_star_m - clearance) else None
 
