@@ -68,7 +68,7 @@ def transform_point(T_a_b: Array, p_b: ArrayLike) -> Array:
 
 def skew(w: ArrayLike) -> Array:
     """Cross-product matrix: ``skew(w) @ x == cross(w, x)``."""
-    x, y, z = (float(a) for a in np.asarray(w, dtype=float))
+    x, y, z = np.asarray(w, dtype=float).tolist()
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 

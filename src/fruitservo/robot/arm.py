@@ -54,6 +54,7 @@ class Arm:
         if not self._model.existFrame(self.ee_frame):
             raise ArmModelError(f"{path}: no frame named {self.ee_frame!r}")
         self._ee_id = self._model.getFrameId(self.ee_frame)
+        self._ee_placement = self._data.oMf[self._ee_id]  # a live view of the data: read after each pass
         self.joint_names = tuple(self._model.names[1:])
         speed = np.array(self._model.velocityLimit, dtype=float)
         if not np.all(np.isfinite(speed)) or np.any(speed <= 0):
@@ -68,6 +69,7 @@ class Arm:
         except (RuntimeError, ValueError):
             self._geometry = pin.GeometryModel()
         self._geometry_data = self._geometry.createData()
+        self._geometry_placements = [self._geometry_data.oMg[k] for k in range(self._geometry.ngeoms)]  # live views
         # each link's geometry lies inside a sphere of this radius about its placement (checked first: cheap)
         self._geometry_bound_m = np.array([_bounding_radius(g.geometry) for g in self._geometry.geometryObjects])
 
@@ -79,7 +81,7 @@ class Arm:
     def T_base_ee(self, q_rad: Array) -> Array:
         """Pose of the end-effector (flange) frame in the base frame, 4 x 4 (m)."""
         pin.framesForwardKinematics(self._model, self._data, np.asarray(q_rad, dtype=float))
-        return np.array(self._data.oMf[self._ee_id].homogeneous)
+        return self._ee_placement.homogeneous
 
     def jacobian_base(self, q_rad: Array, p_ee_m: Array | None = None) -> Array:
         """6 x n Jacobian in the base frame, linear rows first (m/rad, then rad/rad).
@@ -96,7 +98,7 @@ class Arm:
         J = np.array(
             pin.computeFrameJacobian(self._model, self._data, q, self._ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         )
-        T = np.array(self._data.oMf[self._ee_id].homogeneous)
+        T = self._ee_placement.homogeneous
         if p_ee_m is not None:
             J[:3] -= skew(T[:3, :3] @ np.asarray(p_ee_m, dtype=float)) @ J[3:]
         return T, J
@@ -111,10 +113,11 @@ class Arm:
         pin.updateGeometryPlacements(self._model, self._data, self._geometry, self._geometry_data,
                                      np.asarray(q_rad, dtype=float))
         z = (b - a) / length
-        centres = np.array([m.translation for m in self._geometry_data.oMg])
-        along = np.clip((centres - a) @ z, 0.0, length)
-        near = np.linalg.norm(a + along[:, None] * z - centres, axis=1) <= self._geometry_bound_m
-        if not np.any(near):
+        centres = np.array([m.translation for m in self._geometry_placements])
+        along = np.minimum(np.maximum((centres - a) @ z, 0.0), length)
+        off = a + along[:, None] * z - centres
+        near = np.sqrt((off * off).sum(axis=1)) <= self._geometry_bound_m
+        if not near.any():
             return None
         line = coal.Capsule(0.0, length)  # a capsule of no radius along its z axis: the segment itself
         helper = np.eye(3)[int(np.argmin(np.abs(z)))]
@@ -122,7 +125,7 @@ class Arm:
         x /= np.linalg.norm(x)
         pose = coal.Transform3s(np.column_stack([x, np.cross(z, x), z]), (a + b) / 2.0)
         for k in np.flatnonzero(near):
-            obj, placement = self._geometry.geometryObjects[int(k)], self._geometry_data.oMg[int(k)]
+            obj, placement = self._geometry.geometryObjects[int(k)], self._geometry_placements[int(k)]
             result = coal.CollisionResult()
             if coal.collide(line, pose, obj.geometry, coal.Transform3s(placement.rotation, placement.translation),
                             coal.CollisionRequest(), result):
