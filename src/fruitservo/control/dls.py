@@ -37,17 +37,30 @@ def dls_joint_velocity(J_base: Array, twist_base: Array, lambda0: float, w0: flo
     Computed through the SVD, qdot = V diag(s / (s^2 + lambda^2)) U^T x, which is the plain
     inverse (eq. 6) when lambda = 0 and stays bounded at an exact singularity.
     """
-    J = np.array(J_base, dtype=float)
-    J[:3] *= length_scale
-    x = np.array(twist_base, dtype=float)
-    x[:3] *= length_scale
-    U, s, Vt = np.linalg.svd(J, full_matrices=False)
-    sigma_min = float(s[-1])
-    lam = damping(sigma_min, lambda0, w0)
-    denominator = s * s + lam * lam
-    gains = s / np.where(denominator > 0.0, denominator, 1.0)  # a zero singular value gets gain 0
-    qd = Vt.T @ (gains * (U.T @ x))
-    return DlsSolution(qd, sigma_min, lam)
+    return DampedJacobian(J_base, lambda0, w0, length_scale).solve(twist_base)
+
+
+class DampedJacobian:
+    """The SVD of one Jacobian and its eq. 16 damping, for solving eq. 15 for several twists at one cost."""
+
+    __slots__ = ("_U", "_Vt", "_gains", "_length_scale", "sigma_min", "lam")
+
+    def __init__(self, J_base: Array, lambda0: float, w0: float, length_scale: float) -> None:
+        J = np.array(J_base, dtype=float)
+        J[:3] *= length_scale
+        self._U, s, self._Vt = np.linalg.svd(J, full_matrices=False)
+        self._length_scale = length_scale
+        self.sigma_min = float(s[-1])
+        self.lam = damping(self.sigma_min, lambda0, w0)
+        denominator = s * s + self.lam * self.lam
+        self._gains = s / np.where(denominator > 0.0, denominator, 1.0)  # a zero singular value gets gain 0
+
+    def solve(self, twist_base: Array) -> DlsSolution:
+        """Eq. 15's joint velocities for the twist [v (m/s), w (rad/s)] in the base frame."""
+        x = np.array(twist_base, dtype=float)
+        x[:3] *= self._length_scale
+        qd = self._Vt.T @ (self._gains * (self._U.T @ x))
+        return DlsSolution(qd, self.sigma_min, self.lam)
 
 
 def camera_sigma_min(arm, p_ee_cam_m: Array, q_rad: Array, length_scale: float) -> float:

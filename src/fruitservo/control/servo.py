@@ -19,7 +19,7 @@ import numpy as np
 
 from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.control.approach import ApproachProfile, view_keeping_depth
-from fruitservo.control.dls import dls_joint_velocity
+from fruitservo.control.dls import DampedJacobian
 from fruitservo.control.ibvs import (
     filtered_derivative, finishing_gain, image_error, interaction_matrix, pd_camera_velocity, retreat_speed,
 )
@@ -262,7 +262,7 @@ class Servo:
             return self._brake(t_s, Status.RUNNING, "")
         if t_s - self._sup.t_start_s > self.cfg.limits.max_duration_s:
             return self._brake(t_s, Status.TIMEOUT, f"no arrival within {self.cfg.limits.max_duration_s:g} s")
-        joint = self._joint_near_limit(q)
+        joint = self._joint_near_limit(self._rest_joints(q))
         if joint is not None:
             return self._limit_stop(t_s, joint)
         if self._move is not None:
@@ -614,7 +614,8 @@ class Servo:
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
-        v_z = self._approach_speed(plan, du, dv, r_px, J, R_base_cam, t_s)
+        damped = DampedJacobian(J, sing.lambda0, sing.w0, sing.length_scale)  # one SVD for every solve of this cycle
+        v_z = self._approach_speed(plan, du, dv, r_px, damped, R_base_cam, t_s)
         if hidden:  # on the dead-reckoned depth no faster than eq. 8, whose speed falls with the depth (fast's profile
             v_z = min(v_z, plan.v_z_m_s)  # would carry the camera on at full speed)
         error = np.array([-du, -dv])
@@ -627,7 +628,7 @@ class Servo:
         detail = ("" if obs is not None else "hidden by the arm's own links: dead-reckoned place" if hidden
                   else "fruit fills the image: laser depth, dead-reckoned lateral place")
         twist_base = np.concatenate([R_base_cam @ v_cam, np.zeros(3)])
-        sol = dls_joint_velocity(J, twist_base, sing.lambda0, sing.w0, sing.length_scale)
+        sol = damped.solve(twist_base)
         qd_wanted = sol.qd_rad_s
         ns = self.cfg.null_space
         A = feature_jacobian(J, R_base_cam, du, dv, plan.z_m, cam.f_px) if ns.enabled else None
@@ -647,9 +648,9 @@ class Servo:
             moving_in = np.sign(qd_wanted) == np.sign(self._qd)  # the arm's own speed still carries it on
             locked = (joints_to_lock(q, qd_wanted, lim.q_min_rad, lim.q_max_rad, accel, zone)
                       | (moving_in & joints_to_lock(q, self._qd, lim.q_min_rad, lim.q_max_rad, accel, zone)))
-            if np.any(locked) and float(np.linalg.norm(drift)) < ns.max_drift_rad:
+            if locked.any() and float(np.linalg.norm(drift)) < ns.max_drift_rad:
                 qd_wanted = prioritized_joint_velocity(A, J[3:], A @ qd_wanted, ~locked, PRIORITY_DAMPING)
-        if not np.all(np.isfinite(qd_wanted)):
+        if not np.isfinite(qd_wanted).all():
             return self._brake(t_s, Status.SENSOR_FAULT, "non-finite command computed", record)
         qd_sent = self._qd
         if self.method is Method.FAST:  # the camera's speed, null-space motion included, inside fast.speed_m_s here
@@ -657,11 +658,12 @@ class Servo:
         qd = self._limiter.step(qd_wanted, self._dt_s)
         if self.method is Method.FAST:
             qd = self._hold_camera_speed(qd_wanted, qd, qd_sent, q, J)
-        joint = self._joint_near_limit(q)  # the command about to be sent, not only the last one
+        rest = self._rest_joints(q)  # after the command about to be sent, not only the last one
+        joint = self._joint_near_limit(rest)
         if joint is not None:
             self._limiter.undo()
             return self._limit_stop(t_s, joint, record)
-        near_m = self._rest_too_near_the_fruit(q)
+        near_m = self._rest_too_near_the_fruit(rest)
         if near_m is not None:
             self._limiter.undo()
             return self._brake(t_s, Status.LIMIT, f"the camera cannot stop short of the fruit: braking after this command, "
@@ -735,15 +737,13 @@ class Servo:
         z_fit = view_keeping_depth(du, dv, z_m, cam.width_px / 2, cam.height_px / 2, HOLD_EDGE_PX, r_px)
         return z_fit if self._sup.outline_wait.holds(z_m, z_fit, t_s, self.cfg.depth.radius_hold_s) else 0.0
 
-    def _approach_share(self, J: Array, R_base_cam: Array) -> tuple[float, float]:
+    def _approach_share(self, damped: DampedJacobian, R_base_cam: Array) -> tuple[float, float]:
         """The largest share of a joint's speed limit that 1 m/s of approach along the optical axis takes in this
         pose, and of its acceleration limit that 1 m/s^2 takes (the paper's damped solution of eq. 15)."""
-        sing, lim = self.cfg.singularity, self.cfg.limits
-        unit = np.abs(dls_joint_velocity(J, np.concatenate([R_base_cam[:, 2], np.zeros(3)]), sing.lambda0, sing.w0,
-                                         sing.length_scale).qd_rad_s)
-        return float(np.max(unit / self._qd_max)), float(np.max(unit)) / lim.joint_accel_rad_s2
+        unit = np.abs(damped.solve(np.concatenate([R_base_cam[:, 2], np.zeros(3)])).qd_rad_s)
+        return float(np.max(unit / self._qd_max)), float(np.max(unit)) / self.cfg.limits.joint_accel_rad_s2
 
-    def _approach_speed(self, plan: DepthPlan, du: float, dv: float, r_px: float, J: Array, R: Array,
+    def _approach_speed(self, plan: DepthPlan, du: float, dv: float, r_px: float, damped: DampedJacobian, R: Array,
                         t_s: float) -> float:
         """v_z of the cycle: eq. 8's (the plan's), or with ``fast`` the time-optimal profile's (kept where the
         fruit's centre stays in view, and its whole outline while the laser cannot be on it), either way held at
@@ -757,7 +757,7 @@ class Servo:
                        self._outline_depth(du, dv, r_px, plan.z_m, t_s))
             target = max(ctl.z_star_m if hold is None else hold, view)
             final = target == ctl.z_star_m
-            return self._profile.speed(plan.z_m - target, self._dt_s, final, self._approach_share(J, R),
+            return self._profile.speed(plan.z_m - target, self._dt_s, final, self._approach_share(damped, R),
                                        self._stop_band_m(t_s) if final else None)
         v_z = plan.v_z_m_s
         if hold is not None and plan.z_m <= hold + HOLD_BAND_M:
@@ -899,15 +899,14 @@ class Servo:
         command already sent runs its actuation delay first, then the limiter's own braking travel."""
         return q + self._qd * (self.cfg.control.actuation_delay_cycles * self._dt_s) + self._limiter.stopping_travel()
 
-    def _joint_near_limit(self, q: Array) -> int | None:
-        """First joint whose braking distance at the current command reaches its position margin."""
+    def _joint_near_limit(self, rest_rad: Array) -> int | None:
+        """First joint whose place of rest (``_rest_joints``) lies inside its position margin."""
         lim, margin = self.arm.limits, self.cfg.limits.joint_margin_rad
-        stop_at = self._rest_joints(q)
-        bad = np.flatnonzero((stop_at < lim.q_min_rad + margin) | (stop_at > lim.q_max_rad - margin))
+        bad = np.flatnonzero((rest_rad < lim.q_min_rad + margin) | (rest_rad > lim.q_max_rad - margin))
         return int(bad[0]) if bad.size else None
 
-    def _rest_too_near_the_fruit(self, q: Array) -> float | None:
-        """Where the camera would come to rest braking after the command about to be sent (``_rest_joints``): its
+    def _rest_too_near_the_fruit(self, rest_rad: Array) -> float | None:
+        """Where the camera would come to rest braking after the command about to be sent (at ``rest_rad``): its
         distance from the fruit's centre as last seen, m, if that is nearer than the fruit's radius plus
         ``limits.fruit_clearance_m`` or z* less it (for a fruit nearly as large as z*), else None. An arm that
         cannot follow the approach's deceleration (the lateral motion taking its share of the joints'
@@ -915,7 +914,7 @@ class Servo:
         if self._fruit_base_m is None:
             return None
         ctl, clearance = self.cfg.control, self.cfg.limits.fruit_clearance_m
-        camera_m = (self.arm.T_base_ee(self._rest_joints(q)) @ self.T_ee_cam)[:3, 3]
+        camera_m = (self.arm.T_base_ee(rest_rad) @ self.T_ee_cam)[:3, 3]
         distance = float(np.linalg.norm(self._fruit_base_m - camera_m))
         return distance if distance < min(self.fruit_radius_m + clearance, ctl.z_star_m - clearance) else None
 
