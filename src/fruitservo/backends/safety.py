@@ -238,10 +238,10 @@ class SafetyLayer:
     def _limited(self, wanted: Array, dt: float) -> Array:
         """``wanted`` inside the speed limits (scaled as a whole), reached from the last output by at most
         the acceleration limit over ``dt`` (the change scaled as a whole: its direction kept)."""
-        speed = float(np.max(np.abs(wanted) / self.qd_max))
+        speed = float((np.abs(wanted) / self.qd_max).max())
         target = wanted / speed if speed > 1.0 else wanted
         change = target - self._qd
-        largest, step = float(np.max(np.abs(change))), self.accel_rad_s2 * dt
+        largest, step = float(np.abs(change).max()), self.accel_rad_s2 * dt
         if largest <= step * (1.0 + 1e-9):  # within rounding of the limit: the command exactly as wanted
             return target
         return self._qd + change * (step / largest)
@@ -259,12 +259,14 @@ class SafetyLayer:
             return Stop.JOINT_MARGIN, (f"{self.arm.joint_names[j]} at {q[j]:.3f} rad would come to rest at "
                                        f"{stop_at[j]:.3f} rad, within {margin:g} rad of its limit")
         box_low, box_high = np.array(self.params.workspace_min_m), np.array(self.params.workspace_max_m)
-        points = max(2, math.ceil(float(np.max(np.abs(travel))) / PATH_STEP_RAD) + 1)
-        for share in np.linspace(0.0, 1.0, points):
-            p = (self.arm.T_base_ee(q + share * travel) @ self.T_ee_cam)[:3, 3]
-            if np.any(p < box_low) or np.any(p > box_high):
-                return Stop.WORKSPACE, (f"the camera would reach {np.round(p, 3).tolist()} m, outside "
-                                        f"{box_low.tolist()} - {box_high.tolist()} m")
+        points = max(2, math.ceil(float(np.abs(travel).max()) / PATH_STEP_RAD) + 1)
+        cameras = np.array([(self.arm.T_base_ee(q + share * travel) @ self.T_ee_cam)[:3, 3]
+                            for share in np.linspace(0.0, 1.0, points)])
+        outside = np.flatnonzero(((cameras < box_low) | (cameras > box_high)).any(axis=1))
+        if outside.size:
+            p = cameras[outside[0]]
+            return Stop.WORKSPACE, (f"the camera would reach {np.round(p, 3).tolist()} m, outside "
+                                    f"{box_low.tolist()} - {box_high.tolist()} m")
         return None
 
     def braking_travel(self, qd: Array, hold_s: float) -> Array:
@@ -274,7 +276,7 @@ class SafetyLayer:
         Braking scales the vector down together: the fastest joint slows at the limit, taking
         t = max|qd| / a, and every joint covers qd t / 2 in that time, plus half a braking step of
         discretisation (each step's command is held for its interval before the next)."""
-        fastest = float(np.max(np.abs(qd)))
+        fastest = float(np.abs(qd).max())
         return qd * (hold_s + fastest / (2.0 * self.accel_rad_s2) + self.period_s)
 
     def _trip(self, stop: Stop, detail: str) -> None:

@@ -43,7 +43,7 @@ def joint_vector(q: object, n_joints: int) -> tuple[Array | None, str]:
     if arr.shape != (n_joints,):
         return None, f"joint state of shape {arr.shape}, expected ({n_joints},)"
     out = arr.astype(float)
-    if not np.all(np.isfinite(out)):
+    if not np.isfinite(out).all():
         return None, "joint state not finite"
     return out, ""
 

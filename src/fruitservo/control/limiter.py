@@ -74,7 +74,7 @@ class JointLimiter:
     def step(self, qd_wanted_rad_s: Array, dt_s: float) -> Array:
         """The command ``dt_s`` on, on the way to ``qd_wanted_rad_s`` (scaled inside the speed limits), rad/s."""
         wanted = np.asarray(qd_wanted_rad_s, dtype=float)
-        ratio = float(np.max(np.abs(wanted) / self.qd_max))
+        ratio = float((np.abs(wanted) / self.qd_max).max())
         if ratio > 1.0:
             wanted = wanted / ratio
         return self._advance(wanted, dt_s)
@@ -94,7 +94,7 @@ class JointLimiter:
         state = self.state
         if self._travel is not None and self._travel[0] is state:
             return self._travel[1].copy()
-        if not np.any(state.qd_rad_s) and not np.any(state.qdd_rad_s2):
+        if not state.qd_rad_s.any() and not state.qdd_rad_s2.any():
             travel = np.zeros_like(state.qd_rad_s)
         elif (trajectory := self._profile(np.zeros_like(state.qd_rad_s))) is None:
             travel = state.qd_rad_s * np.abs(state.qd_rad_s) / (2.0 * self.accel_rad_s2)  # cannot happen inside the limits

@@ -18,6 +18,8 @@ further from the start than allowed.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fruitservo.geometry import Array
@@ -37,14 +39,14 @@ def feature_interaction(du_px: float, dv_px: float, z_m: float, f_px: float) -> 
 
 def feature_jacobian(J_base: Array, R_base_cam: Array, du_px: float, dv_px: float, z_m: float, f_px: float) -> Array:
     """A = L6 T: joint speeds to feature rates (``J_base`` 6 x n at the camera point, linear rows first)."""
-    twist = np.vstack([R_base_cam.T @ J_base[:3], R_base_cam.T @ J_base[3:]])
+    twist = (R_base_cam.T @ J_base.reshape(2, 3, -1)).reshape(6, -1)  # linear and angular rows into the camera frame
     return feature_interaction(du_px, dv_px, z_m, f_px) @ twist
 
 
 def null_space_projector(A: Array, rank_tol: float = 1e-9) -> Array:
     """P = I - A^+ A from the SVD (exact on the numerical null space, whatever damping the primary uses)."""
     _, s, Vt = np.linalg.svd(A)
-    rank = int(np.sum(s > rank_tol * max(1.0, float(s[0]))))
+    rank = int((s > rank_tol * max(1.0, float(s[0]))).sum())
     V_range = Vt[:rank].T
     return np.eye(A.shape[1]) - V_range @ V_range.T
 
@@ -93,13 +95,12 @@ def _damped_pinv(M: Array, damping: float) -> Array:
 
 def orientation_drift(R_start: Array, R_now: Array) -> Array:
     """Rotation from the start orientation to the current one as an axis-angle vector in the base frame, rad."""
-    R = R_now @ R_start.T
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(cos))
+    R = (R_now @ R_start.T).tolist()  # nine floats: plain arithmetic beats numpy's per-call overhead here
+    angle = math.acos(min(1.0, max(-1.0, (R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0)))
     if angle < 1e-9:
         return np.zeros(3)
-    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2.0 * np.sin(angle))
-    return axis * angle
+    scale = angle / (2.0 * math.sin(angle))
+    return np.array([R[2][1] - R[1][2], R[0][2] - R[2][0], R[1][0] - R[0][1]]) * scale
 
 
 def secondary_joint_velocity(
@@ -122,7 +123,7 @@ def secondary_joint_velocity(
     if q_goal_rad is not None:
         z = z - goal_gain_s * (q_rad - q_goal_rad)
     qd = P @ z
-    largest = float(np.max(np.abs(qd)))
+    largest = float(np.abs(qd).max())
     if largest > max_speed_rad_s:
         qd *= max_speed_rad_s / largest
     angle = float(np.linalg.norm(drift_rad))

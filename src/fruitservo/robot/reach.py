@@ -134,6 +134,7 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
     points, targets = np.atleast_2d(points_base_m), np.atleast_2d(targets_cam_m)
     rows = np.arange(points.size) if rows is None else rows
     best, best_drift = None, np.inf
+    damping = IK_DAMPING_M2 * np.eye(rows.size)
     for _ in range(IK_ITERATIONS):
         T_ee, J = arm.kinematics(q, T_ee_cam[:3, 3])
         T = T_ee @ T_ee_cam
@@ -141,7 +142,7 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
         seen = (points - p) @ R  # each point in the camera frame (rows R^T (x - p))
         residual = (seen - targets).ravel()[rows]
         drift = orientation_drift(R_start, R)
-        if np.max(np.abs(residual)) < IK_TOLERANCE_M:
+        if float(np.abs(residual).max()) < IK_TOLERANCE_M:
             angle = float(np.linalg.norm(drift))
             if angle <= max_drift_rad:
                 return q
@@ -149,13 +150,15 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
                 best, best_drift = q, angle
             elif best is not None:
                 return best  # converged and turning back no further
-        A = np.vstack([skew(x) @ R.T @ J[3:] - R.T @ J[:3] for x in seen])[rows]  # d(points in the camera frame)/dq
-        step = A.T @ np.linalg.solve(A @ A.T + IK_DAMPING_M2 * np.eye(A.shape[0]), -residual)
-        step = step - IK_ORIENTATION_GAIN * (null_space_projector(A) @ (J[3:].T @ drift))
-        largest = float(np.max(np.abs(step)))
+        Rt, J_w = R.T, J[3:]
+        Rt_J_v = Rt @ J[:3]
+        A = np.vstack([skew(x) @ Rt @ J_w - Rt_J_v for x in seen])[rows]  # d(points in the camera frame)/dq
+        step = A.T @ np.linalg.solve(A @ A.T + damping, -residual)
+        step = step - IK_ORIENTATION_GAIN * (null_space_projector(A) @ (J_w.T @ drift))
+        largest = float(np.abs(step).max())
         if largest > IK_STEP_RAD:
             step *= IK_STEP_RAD / largest
-        q = np.clip(q + step, lo, hi)
+        q = np.minimum(np.maximum(q + step, lo), hi)
     return best
 
 
