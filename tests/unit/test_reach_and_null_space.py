@@ -83,6 +83,25 @@ def test_goal_pose_is_found_in_reach_and_refused_out_of_it(jaka):
     assert not goal_pose(jaka, T_EE_CAM, q0, far, 0.06, 0.15, 0.45, 0.05, 1000.0).reachable
 
 
+def test_a_search_that_stops_getting_nearer_gives_up_with_the_same_answer(jaka, monkeypatch):
+    """Searches from starts that cannot reach the goal end at a joint limit: giving up once the residual stops
+    falling gives the answer that running every iteration gives, at a fraction of the iterations."""
+    import fruitservo.robot.reach as reach_module
+
+    q0 = np.deg2rad(PAPER_START_Q_DEG)
+    far = fruit_ahead_of_camera(jaka, CFG, q0, np.array([0.0, 0.0, 1.5]))
+    kinematics, calls = jaka.kinematics, []
+    monkeypatch.setattr(jaka, "kinematics", lambda *a: calls.append(1) or kinematics(*a))
+    decided = goal_pose(jaka, T_EE_CAM, q0, far, 0.06, 0.15, 0.45, 0.05, 1000.0)
+    stalled_calls = len(calls)
+    monkeypatch.setattr(reach_module, "IK_STALL_ITERATIONS", reach_module.IK_ITERATIONS)  # every search runs out
+    calls.clear()
+    full = goal_pose(jaka, T_EE_CAM, q0, far, 0.06, 0.15, 0.45, 0.05, 1000.0)
+    assert (decided.reachable, decided.reason, decided.elsewhere) == (full.reachable, full.reason, full.elsewhere)
+    assert not decided.reachable
+    assert stalled_calls < len(calls) / 2
+
+
 def test_a_pick_out_of_reach_is_declared_unreachable_with_zero_motion(jaka):
     q0 = np.deg2rad(PAPER_START_Q_DEG)
     fruit = fruit_ahead_of_camera(jaka, CFG, q0, np.array([0.02, 0.01, 1.5]))

@@ -31,6 +31,8 @@ IK_GLOBAL_STARTS = 40      # seeded starts over the whole joint range, when none
 IK_TOLERANCE_M = 0.0005    # the fruit within this of its place in the camera frame
 IK_STEP_RAD = 0.3          # largest joint step of one iteration
 IK_ORIENTATION_GAIN = 0.2  # share of the drift the null-space step undoes per iteration
+IK_STALL_ITERATIONS = 100  # a search whose residual has not fallen below IK_STALL_SHARE of its best in this many
+IK_STALL_SHARE = 0.99      # iterations, and that holds no solution, gives up as one that ran out of iterations does
 IK_DAMPING_M2 = 1e-6       # damping of the least-squares step (m^2): bounded near singular poses
 
 
@@ -130,19 +132,27 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
     """Damped Gauss-Newton on the feature equations (each point of ``points_base_m``, k x 3 or 3, at its
     place in ``targets_cam_m`` in the camera frame; only the coordinates ``rows`` of the stacked k x 3
     when given) while the null space turns the camera back towards ``R_start``: the first solution
-    within ``max_drift_rad``, else the least-turned one found."""
+    within ``max_drift_rad``, else the least-turned one found. A search that has found none and whose
+    residual stopped falling (IK_STALL_ITERATIONS) ends there with None, as it would at IK_ITERATIONS:
+    most searches from starts that cannot reach the goal run into a joint limit and stay there."""
     points, targets = np.atleast_2d(points_base_m), np.atleast_2d(targets_cam_m)
     rows = np.arange(points.size) if rows is None else rows
     best, best_drift = None, np.inf
     damping = IK_DAMPING_M2 * np.eye(rows.size)
-    for _ in range(IK_ITERATIONS):
+    errors: list[float] = []  # the largest residual of each iteration, m
+    for i in range(IK_ITERATIONS):
         T_ee, J = arm.kinematics(q, T_ee_cam[:3, 3])
         T = T_ee @ T_ee_cam
         R, p = T[:3, :3], T[:3, 3]
         seen = (points - p) @ R  # each point in the camera frame (rows R^T (x - p))
         residual = (seen - targets).ravel()[rows]
         drift = orientation_drift(R_start, R)
-        if float(np.abs(residual).max()) < IK_TOLERANCE_M:
+        error = float(np.abs(residual).max())
+        errors.append(error)
+        if best is None and i >= IK_STALL_ITERATIONS and min(errors[-IK_STALL_ITERATIONS:]) > IK_STALL_SHARE * min(
+                errors[:-IK_STALL_ITERATIONS]):
+            return None  # no nearer in the last IK_STALL_ITERATIONS: held at a limit or out of reach from here
+        if error < IK_TOLERANCE_M:
             angle = float(np.linalg.norm(drift))
             if angle <= max_drift_rad:
                 return q
