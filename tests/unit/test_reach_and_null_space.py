@@ -53,22 +53,29 @@ def test_the_secondary_task_never_changes_the_features_rates(jaka):
     assert worst < 1e-9
 
 
-def test_a_locked_joint_stays_still_and_the_features_move_as_before(jaka):
+def test_locked_joints_stay_still_and_the_features_move_as_before(jaka):
+    """One to three joints locked: with three, the free ones leave the features no null space, and the
+    orientation's correction in it must be nothing (it was rounding divided by rounding: up to 1457 times the
+    features' rates off)."""
     rng = np.random.default_rng(3)
     lim = jaka.limits
-    for _ in range(300):
+    checked = {1: 0, 2: 0, 3: 0}
+    for _ in range(600):
         q = rng.uniform(lim.q_min_rad + 0.3, lim.q_max_rad - 0.3)
         _, J = jaka.kinematics(q, T_EE_CAM[:3, 3])
         R = (jaka.T_base_ee(q) @ T_EE_CAM)[:3, :3]
         A = feature_jacobian(J, R, rng.uniform(-200, 200), rng.uniform(-150, 150), rng.uniform(0.1, 0.5), CFG.camera.f_px)
-        if np.linalg.svd(A, compute_uv=False)[-1] < 1e-2:
-            continue  # too close to a singular pose to ask five joints for three rates
         qd = rng.normal(0, 0.5, 6)
         locked = np.zeros(6, dtype=bool)
-        locked[rng.integers(6)] = True
+        locked[rng.choice(6, int(rng.integers(1, 4)), replace=False)] = True
+        A_free = A[:, ~locked] / np.linalg.norm(A, axis=1)[:, None]
+        if np.linalg.svd(A_free, compute_uv=False)[-1] < 1e-2:
+            continue  # too close to a singular pose to ask the free joints for three rates
+        checked[int(locked.sum())] += 1
         out = prioritized_joint_velocity(A, J[3:], A @ qd, ~locked, 1e-6)
         assert np.all(out[locked] == 0.0)
         assert np.allclose(A @ out, A @ qd, atol=1e-6 * max(1.0, float(np.linalg.norm(A @ qd))))
+    assert min(checked.values()) >= 50
 
 
 def test_goal_pose_is_found_in_reach_and_refused_out_of_it(jaka):

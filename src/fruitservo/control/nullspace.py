@@ -24,6 +24,7 @@ import numpy as np
 
 from fruitservo.geometry import Array
 
+RANK_TOL = 1e-9  # singular values under this share of max(1, the largest) are rounding: a matrix's numerical rank
 DRIFT_MARGIN_RAD = 0.01    # past the bound, turn back a little further than the bound itself
 DRIFT_SOFT_BAND_RAD = 0.1  # the turning part of the secondary task fades out over this much before the bound
 
@@ -43,12 +44,21 @@ def feature_jacobian(J_base: Array, R_base_cam: Array, du_px: float, dv_px: floa
     return feature_interaction(du_px, dv_px, z_m, f_px) @ twist
 
 
-def null_space_projector(A: Array, rank_tol: float = 1e-9) -> Array:
+def null_space_projector(A: Array, rank_tol: float = RANK_TOL) -> Array:
     """P = I - A^+ A from the SVD (exact on the numerical null space, whatever damping the primary uses)."""
     _, s, Vt = np.linalg.svd(A)
-    rank = int((s > rank_tol * max(1.0, float(s[0]))).sum())
+    return _null_projector(Vt, _rank(s, rank_tol))
+
+
+def _rank(s: Array, rank_tol: float = RANK_TOL) -> int:
+    """How many of the singular values ``s`` (largest first) are more than rounding."""
+    return int((s > rank_tol * max(1.0, float(s[0]))).sum()) if s.size else 0
+
+
+def _null_projector(Vt: Array, rank: int) -> Array:
+    """I - V_r V_r^T, V_r the first ``rank`` right singular vectors (rows of ``Vt``): onto the null space."""
     V_range = Vt[:rank].T
-    return np.eye(A.shape[1]) - V_range @ V_range.T
+    return np.eye(Vt.shape[1]) - V_range @ V_range.T
 
 
 def joint_limit_gradient(q_rad: Array, q_min_rad: Array, q_max_rad: Array, band_rad: float) -> Array:
@@ -80,17 +90,24 @@ def prioritized_joint_velocity(A: Array, J_w: Array, feature_rate: Array, free: 
     rows = np.linalg.norm(A, axis=1)  # pixel and depth rows in different units: equilibrate them first
     rows[rows == 0.0] = 1.0
     A_f, J_f = A[:, free] / rows[:, None], J_w[:, free]
-    qd_f = _damped_pinv(A_f, damping) @ (feature_rate / rows)
-    P = null_space_projector(A_f)
-    qd_f = qd_f + P @ (_damped_pinv(J_f @ P, damping) @ (-(J_f @ qd_f)))
+    U, s, Vt = np.linalg.svd(A_f, full_matrices=False)
+    rank = _rank(s)
+    qd_f = _damped_solve(U, s, Vt, rank, damping, feature_rate / rows)
+    P = _null_projector(Vt, rank)
+    U, s, Vt = np.linalg.svd(J_f @ P, full_matrices=False)
+    qd_f = qd_f + P @ _damped_solve(U, s, Vt, _rank(s), damping, -(J_f @ qd_f))
     out[free] = qd_f
     return out
 
 
-def _damped_pinv(M: Array, damping: float) -> Array:
-    """M^T (M M^T + (d s_max)^2 I)^-1: the damping ``d`` is a share of M's largest singular value."""
-    scale = damping * float(np.linalg.norm(M, 2))
-    return M.T @ np.linalg.inv(M @ M.T + scale * scale * np.eye(M.shape[0]))
+def _damped_solve(U: Array, s: Array, Vt: Array, rank: int, damping: float, b: Array) -> Array:
+    """M^T (M M^T + (d s_max)^2 I)^-1 b for M = U diag(s) Vt, as V diag(s / (s^2 + (d s_max)^2)) U^T b over M's
+    ``rank`` directions (the others are rounding: a matrix that is numerically zero, as J_f P where three free
+    joints leave A_f no null space, gives nothing, not rounding blown up). ``d``: a share of M's largest singular
+    value."""
+    kept = s[:rank]
+    lam2 = (damping * float(s[0])) ** 2 if rank else 0.0
+    return Vt[:rank].T @ (kept / (kept * kept + lam2) * (U[:, :rank].T @ b))
 
 
 def orientation_drift(R_start: Array, R_now: Array) -> Array:
