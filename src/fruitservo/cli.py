@@ -249,6 +249,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         r = s["radius_error_mm"]
         print(f"fruit radius error (R-hat - true) over the {r['picks']} reached picks: mean {r['mean']:+.2f} mm, "
               f"median |.| {r['median_abs']:.2f}, max |.| {r['max_abs']:.2f}")
+    if "nearest_surface_mm" in s:
+        n = s["nearest_surface_mm"]
+        print(f"camera's nearest approach to the fruit's surface: {n['min']:.1f} mm (trial {n['trial_of_min']}); "
+              f"picks in which it went inside the fruit: {n['picks_inside_fruit']}")
     print(f"{s['trials_run_now']} trials run now in {s['wall_time_s']:.1f} s ({s['workers']} workers); table {result.table_path}")
     return 0
 

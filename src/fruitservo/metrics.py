@@ -44,6 +44,7 @@ class TrialSummary:
     cycles: int
     radius_est_mm: float    # the fruit's radius the servo ended with (R-hat, or r_a when fixed)
     radius_sigma_mm: float  # its standard deviation
+    nearest_mm: float       # the camera's least distance to the fruit's true centre over the trial, at rest included
 
     def as_dict(self) -> dict:
         """Plain dict for JSON."""
@@ -77,7 +78,9 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     arm's safety layer latched a stop, if that came first: status ``safety stop``, with the layer's
     reason); alignment time to the first cycle in the approach stage. The final position is the fruit
     centre in the camera frame once the arm is at rest; the error is that minus (0, 0, z*). The peaks
-    are those of the commands the arm got, and the camera's true speed.
+    are those of the commands the arm got, and the camera's true speed. The nearest approach is the
+    camera's least distance to the fruit's true centre at any recorded cycle or at rest: under the fruit's
+    radius, the camera went into the fruit, whatever the status says.
     """
     tel = record.telemetry
     assert record.final_fruit_cam_m is not None and record.final_T_world_cam is not None, "an unfinished trial"
@@ -99,6 +102,7 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
     accel, jerk = command_rates(qd, np.array(record.t_s), cfg.control.period_s)
     camera = camera_speeds(record)
     sigmas = [x.sigma_min for x in tel if np.isfinite(x.sigma_min)]
+    nearest = min(float(np.linalg.norm(p)) for p in [*record.fruit_cam_m, record.final_fruit_cam_m])
     combined = float(np.linalg.norm(error))
     last = tel[-1]
     return TrialSummary(
@@ -111,4 +115,5 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
         peak_joint_speed_rad_s=float(np.max(np.abs(qd))), peak_joint_accel_rad_s2=accel, peak_joint_jerk_rad_s3=jerk,
         peak_camera_speed_m_s=float(camera.max(initial=0.0)), min_sigma=float(min(sigmas)) if sigmas else float("nan"),
         cycles=len(tel), radius_est_mm=last.radius_m * 1000.0, radius_sigma_mm=last.radius_sigma_m * 1000.0,
+        nearest_mm=nearest * 1000.0,
     )

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from fruitservo.experiments.campaign import CampaignSpec, read_table, run_campaign, trial_seed
+from fruitservo.experiments.campaign import CampaignSpec, read_table, run_campaign, run_one, summarize_table, trial_seed
 
 SPEC = CampaignSpec("disturbed", "continuous", 20, seed=7, engine="point")
 
@@ -165,3 +165,15 @@ def test_a_sigkilled_two_worker_campaign_leaves_no_process_behind(tmp_path):
     while time.monotonic() < deadline and any(_alive(c) for c in children):
         time.sleep(0.1)
     assert not [c for c in children if _alive(c)]
+
+
+def test_a_camera_that_went_inside_the_fruit_shows_in_the_summary_whatever_its_status():
+    """The campaign's summary counts the picks whose camera came nearer the fruit's centre than its true radius, and
+    names the trial that came nearest the surface; a pick that ran into the fruit and then stopped is found there."""
+    spec = CampaignSpec("wide", "continuous", 3, seed=5, engine="point")
+    rows = [run_one(spec, k) for k in range(3)]
+    clear = summarize_table(rows)["nearest_surface_mm"]
+    assert clear["picks_inside_fruit"] == 0 and clear["min"] > 0.0
+    rows[1] = rows[1] | {"nearest_mm": rows[1]["fruit_radius_m"] * 1000.0 - 4.0}  # as two picks did before 502dd94
+    into = summarize_table(rows)["nearest_surface_mm"]
+    assert into["picks_inside_fruit"] == 1 and into["trial_of_min"] == 1 and into["min"] == pytest.approx(-4.0)

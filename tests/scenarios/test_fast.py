@@ -9,7 +9,7 @@ from fruitservo.control.approach import ApproachProfile, stopping_distance, view
 from fruitservo.control.servo import Servo, Status
 from fruitservo.control.stages import Stage
 from fruitservo.loop import run_trial
-from fruitservo.metrics import camera_speeds
+from fruitservo.metrics import camera_speeds, summarize
 from fruitservo.sim.point import PointSensorNoise, PointSim
 from fruitservo.sim.scenarios import paper_nonsingular, point_scenario
 from fruitservo.sim.sensors import LaserNoise
@@ -202,6 +202,17 @@ def test_a_camera_that_cannot_stop_short_of_the_fruit_stops_before_it_reaches_it
     assert "cannot stop short of the fruit" in record.telemetry[-1].detail
     nearest = min(float(np.linalg.norm(c)) for c in record.fruit_cam_m)
     assert nearest > scenario.fruit_radius_m + 0.002
+
+
+def test_a_trials_nearest_approach_is_the_cameras_least_distance_to_the_fruit(jaka):
+    """The summary's nearest approach, taken in the camera's frame, is the least distance from the camera's place in
+    the world to the fruit's: on the pick above, where the camera comes within a few mm of the fruit's surface."""
+    scenario = point_scenario("wide", jaka, FAST, OVERRUN_SEED, randomize=True)
+    record = run_trial(scenario.point_sim(jaka, FAST), Servo(jaka, FAST))
+    places = [*record.T_world_cam, record.final_T_world_cam]
+    nearest_m = min(float(np.linalg.norm(scenario.fruit_world_m - T[:3, 3])) for T in places)
+    assert summarize(record, FAST).nearest_mm == pytest.approx(nearest_m * 1000.0, abs=1e-6)
+    assert scenario.fruit_radius_m * 1000.0 < nearest_m * 1000.0 < FAST.control.z_star_m * 1000.0
 
 
 OUTLINE_SEED = 1915126788  # a wide pick of a 50 mm fruit, 160 px off-centre, whose lateral alignment fell behind the

@@ -48,6 +48,7 @@ RESULT_COLUMNS = (
     "status", "detail", "success", "motion_time_s", "alignment_time_s", "approach_time_s",
     "error_x_mm", "error_y_mm", "error_z_mm", "error_mm", "drift_roll_rad", "drift_pitch_rad", "drift_yaw_rad",
     "peak_joint_speed_rad_s", "peak_joint_accel_rad_s2", "peak_joint_jerk_rad_s3", "peak_camera_speed_m_s", "min_sigma", "cycles", "radius_est_mm", "radius_sigma_mm",
+    "nearest_mm",
 )
 TREE = "tree"  # the harvest scenario: one trial is one whole tree
 CHECK_COLUMN = "row_crc32"  # last column: CRC-32 of the row's other cells as written
@@ -440,7 +441,8 @@ def summarize_tree_table(rows: list[dict]) -> dict:
 
 
 def summarize_table(rows: list[dict]) -> dict:
-    """Success rate, error statistics per axis (mean, max |.|, variance), time distribution (a tree campaign's rows:
+    """Success rate, error statistics per axis (mean, max |.|, variance), time distribution, and where the true
+    radius is drawn the camera's nearest approach to the fruit's surface (a tree campaign's rows:
     ``summarize_tree_table``)."""
     n = len(rows)
     if n == 0:
@@ -468,6 +470,10 @@ def summarize_table(rows: list[dict]) -> dict:
         out["radius_error_mm"] = {"picks": len(reached), "mean": float(radius_error.mean()),
                                   "median_abs": float(np.median(np.abs(radius_error))),
                                   "max_abs": float(np.abs(radius_error).max())}
+    if "fruit_radius_m" in rows[0] and "nearest_mm" in rows[0]:  # a table from before the column has none
+        clearance = column("nearest_mm") - column("fruit_radius_m") * 1000.0
+        out["nearest_surface_mm"] = {"min": float(clearance.min()), "trial_of_min": int(rows[int(clearance.argmin())]["trial"]),
+                                     "picks_inside_fruit": int((clearance < 0.0).sum())}
     if "peak_joint_jerk_rad_s3" in rows[0]:
         out["peaks"] = {k: float(column(k).max()) for k in ("peak_joint_speed_rad_s", "peak_joint_accel_rad_s2",
                                                            "peak_joint_jerk_rad_s3", "peak_camera_speed_m_s")}
