@@ -36,16 +36,22 @@ class _TimedServo(Servo):
 
 def bench_servo_step(repeats: int = 20) -> dict[str, float]:
     """Time every ``Servo.step`` of ``repeats`` closed-loop runs of paper-nonsingular (through the pick
-    loop, safety layer included), in microseconds; and whole trials per second."""
+    loop, safety layer included), in microseconds; and whole trials per second. The first step of a pick,
+    which sees the fruit first and takes the reachability decision (a few inverse-kinematics searches and
+    rehearsals), is also timed apart: it is 1 in some 70 steps, so the p99 over all steps is that step's."""
     arm, cfg = load_arm(DEFAULT_ARM), FruitservoConfig()
     samples: list[float] = []
+    firsts: list[int] = []
     trials_t0 = time.perf_counter()
     for _ in range(repeats):
+        firsts.append(len(samples))
         pick_trial(arm, cfg, paper_nonsingular(arm, cfg), servo=_TimedServo(arm, cfg, samples))
     wall = time.perf_counter() - trials_t0
     us = np.array(samples)
+    later = np.delete(us, firsts)
     return {
         "steps": float(us.size), "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+        "first_median_us": float(np.median(us[firsts])), "later_p99_us": float(np.percentile(later, 99)),
         "share_of_period_pct": float(np.median(us) / (cfg.control.period_s * 1e6) * 100.0),
         "point_trials_per_s": repeats / wall,
     }
@@ -129,6 +135,8 @@ def collect(repeats: int = 20, campaign: bool = True) -> dict[str, float]:
     """Every benchmark figure (``repeats`` runs of each), flat: name -> value (units in the name)."""
     step = bench_servo_step(repeats)
     figures = {"servo_step_median_us": step["median_us"], "servo_step_p99_us": step["p99_us"],
+               "servo_first_step_median_ms": step["first_median_us"] / 1000.0,
+               "servo_later_step_p99_us": step["later_p99_us"],
                "point_trials_per_s_1_process": step["point_trials_per_s"]}
     sim = bench_sim(max(1, repeats // 10))
     figures |= {"mujoco_render_ms": sim["render_ms"], "mujoco_cycle_ms": sim["cycle_ms"],
