@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fruitservo.config import (
-    FIT_METHODS, METHODS, ConfigError, FruitservoConfig, PerceptionParams, describe, from_dict, load_config, to_dict,
+    FIT_METHODS, METHODS, ConfigError, FruitservoConfig, PerceptionParams, describe, from_dict, load_config, read_overrides, to_dict,
 )
 from fruitservo.experiments.campaign import TREE  # the harvest of whole trees (the module needs no Pinocchio)
 from fruitservo.robot import DEFAULT_ARM
@@ -168,13 +168,7 @@ def _print_tree_campaign(s: dict, method: str) -> None:
 
 def _overrides(path: str | None) -> dict:
     """A TOML file's overrides as a plain dict (validated), for campaigns that ship them to workers."""
-    if path is None:
-        return {}
-    import tomllib
-
-    load_config(path)  # refuse bad values before any trial runs
-    with open(path, "rb") as fh:
-        return tomllib.load(fh)
+    return {} if path is None else read_overrides(path)  # bad values refused before any trial runs
 
 
 def cmd_faults(args: argparse.Namespace) -> int:

@@ -582,18 +582,27 @@ def _coerce(value: Any, default: Any) -> Any:
     return value  # anything else is checked, and refused if it does not fit, by the section
 
 
-def load_config(path: str | Path | None = None) -> FruitservoConfig:
-    """Paper defaults, overridden by the TOML file at ``path`` if one is given."""
-    if path is None:
-        return FruitservoConfig()
+def _read_toml(path: str | Path) -> dict[str, Any]:
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except OSError as exc:
         raise ConfigError(str(path), "<file>", f"a readable file ({exc.strerror or exc})") from exc
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise ConfigError(str(path), "<file>", f"valid UTF-8 TOML ({type(exc).__name__}: {str(exc)[:200]})") from exc
-    return from_dict(data)
+
+
+def load_config(path: str | Path | None = None) -> FruitservoConfig:
+    """Paper defaults, overridden by the TOML file at ``path`` if one is given."""
+    return FruitservoConfig() if path is None else from_dict(_read_toml(path))
+
+
+def read_overrides(path: str | Path) -> dict[str, Any]:
+    """The tables of the TOML file at ``path`` as plain values (for campaigns that ship them to workers), read once (a
+    pipe, as bash's <(...), can be read only once) and checked: a bad value is refused with its key and the reason."""
+    data = _read_toml(path)
+    from_dict(data)
+    return data
 
 
 def to_dict(cfg: FruitservoConfig) -> dict[str, dict[str, Any]]:

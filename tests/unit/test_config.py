@@ -1,12 +1,13 @@
 """Parameters: paper defaults, TOML overrides, refusals that name key, value and range."""
 
+import os
 import subprocess
 import sys
 
 import pytest
 
 from fruitservo.cli import main
-from fruitservo.config import ConfigError, FruitservoConfig, from_dict, load_config
+from fruitservo.config import ConfigError, FruitservoConfig, from_dict, load_config, read_overrides
 
 
 def test_defaults_are_the_papers():
@@ -29,6 +30,18 @@ def test_toml_overrides_any_value(tmp_path):
     assert cfg.control.kp == (1.0, 1.0, 0.0) and isinstance(cfg.control.kp[0], float)
     assert cfg.limits.joint_accel_rad_s2 == 3.0
     assert cfg.control.kd == (0.05, 0.05, 0.0)
+
+
+def test_overrides_from_a_pipe_are_read_once_and_kept():
+    """A campaign's --config may be a pipe (bash's <(...)), which gives its contents to one read only: the overrides
+    are read once, checked and kept (read twice, the second read found nothing and the defaults ran silently)."""
+    read_end, write_end = os.pipe()
+    os.write(write_end, b"[fast]\nspeed_m_s = 0.2\n")
+    os.close(write_end)
+    try:
+        assert read_overrides(f"/dev/fd/{read_end}") == {"fast": {"speed_m_s": 0.2}}
+    finally:
+        os.close(read_end)
 
 
 @pytest.mark.parametrize(
