@@ -296,6 +296,9 @@ class FastParams(_Validated):
     jerk_m_s3: float = _p(15.0, POSITIVE, "largest approach jerk along the optical axis, m/s^3 (full acceleration in 0.1 s)")
     final_stretch_m: float = _p(0.02, NON_NEGATIVE, "the last this much before z* is taken slowly, m")
     final_speed_m_s: float = _p(0.06, POSITIVE, "approach speed over the final stretch, m/s")
+    bend_accel_share: float = _p(0.5, Range(0.0, 1.0), "share of the joints' acceleration limit that the approach "
+                                 "path's bend (the joint speeds it takes changing along it, steeply near a singular pose) "
+                                 "may take at the approach's speed; 0: not limited")
 
     def _check_relations(self) -> None:
         if self.final_speed_m_s > self.speed_m_s:

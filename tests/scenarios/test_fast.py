@@ -139,7 +139,7 @@ def test_the_camera_keeps_inside_its_speed_limit_on_seeded_picks_joint_moves_inc
     """The camera's true speed, cycle to cycle, over wide picks, some of them after a joint move to a viewing
     pose: inside fast.speed_m_s (0.5 % allowed for the rounding of a jerk-limited command's last interval)."""
     moved, peaks = 0, []
-    for seed in range(2000, 2024):
+    for seed in range(2000, 2064):  # 6 of them start with a joint move (2 in the first 24)
         scenario = point_scenario("wide", jaka, FAST, seed, randomize=True)
         record = run_trial(scenario.point_sim(jaka, FAST), Servo(jaka, FAST))
         moved += any(t.stage is Stage.REPOSITION for t in record.telemetry)
@@ -187,7 +187,10 @@ def test_the_stop_band_at_the_sensors_noise_ends_the_hunt_for_a_tighter_one(jaka
 
 
 OVERRUN_SEED = 3634486938  # a wide pick of a 43.5 mm fruit whose arm, its lateral motion growing, cannot follow the
-# approach's deceleration: at 0895226 the camera ran on past z* to 15.8 mm inside the fruit, lost it, and stopped
+# approach's deceleration: at 0895226 the camera ran on past z* to 15.8 mm inside the fruit, lost it, and stopped.
+# The approach now slows where its path bends (fast.bend_accel_share) and this pick stops at a joint limit first;
+# without that limit it is the case the stop below guards against, whatever else brings a camera in too fast.
+UNBENT = from_dict({"fast": {"bend_accel_share": 0.0}}, FAST)
 
 
 def test_a_camera_that_cannot_stop_short_of_the_fruit_stops_before_it_reaches_it(jaka):
@@ -195,9 +198,9 @@ def test_a_camera_that_cannot_stop_short_of_the_fruit_stops_before_it_reaches_it
     sets how long braking takes), the servo stops as soon as braking after the next command would bring the camera to
     rest nearer the fruit than its radius and ``limits.fruit_clearance_m``: it says so, and the camera stays outside
     the fruit."""
-    scenario = point_scenario("wide", jaka, FAST, OVERRUN_SEED, randomize=True)
-    servo = Servo(jaka, FAST)
-    record = run_trial(scenario.point_sim(jaka, FAST), servo)
+    scenario = point_scenario("wide", jaka, UNBENT, OVERRUN_SEED, randomize=True)
+    servo = Servo(jaka, UNBENT)
+    record = run_trial(scenario.point_sim(jaka, UNBENT), servo)
     assert servo.status is Status.LIMIT
     assert "cannot stop short of the fruit" in record.telemetry[-1].detail
     nearest = min(float(np.linalg.norm(c)) for c in record.fruit_cam_m)
@@ -207,11 +210,11 @@ def test_a_camera_that_cannot_stop_short_of_the_fruit_stops_before_it_reaches_it
 def test_a_trials_nearest_approach_is_the_cameras_least_distance_to_the_fruit(jaka):
     """The summary's nearest approach, taken in the camera's frame, is the least distance from the camera's place in
     the world to the fruit's: on the pick above, where the camera comes within a few mm of the fruit's surface."""
-    scenario = point_scenario("wide", jaka, FAST, OVERRUN_SEED, randomize=True)
-    record = run_trial(scenario.point_sim(jaka, FAST), Servo(jaka, FAST))
+    scenario = point_scenario("wide", jaka, UNBENT, OVERRUN_SEED, randomize=True)
+    record = run_trial(scenario.point_sim(jaka, UNBENT), Servo(jaka, UNBENT))
     places = [*record.T_world_cam, record.final_T_world_cam]
     nearest_m = min(float(np.linalg.norm(scenario.fruit_world_m - T[:3, 3])) for T in places)
-    assert summarize(record, FAST).nearest_mm == pytest.approx(nearest_m * 1000.0, abs=1e-6)
+    assert summarize(record, UNBENT).nearest_mm == pytest.approx(nearest_m * 1000.0, abs=1e-6)
     assert scenario.fruit_radius_m * 1000.0 < nearest_m * 1000.0 < FAST.control.z_star_m * 1000.0
 
 
@@ -231,3 +234,27 @@ def test_fast_keeps_the_whole_fruit_in_view_until_the_laser_can_reach_it(jaka):
     off_laser = [t for t in record.telemetry if np.isfinite(t.r_px) and np.hypot(t.du_px, t.dv_px) > FAST.control.delta_n_px]
     assert off_laser
     assert all(abs(t.du_px) + t.r_px <= half_w and abs(t.dv_px) + t.r_px <= half_h for t in off_laser)
+
+
+SINGULAR_PATH_SEEDS = (465537921, 180735306, 1286494196)  # wide picks (trials 106, 158 and 747 of seed 0) whose
+# straight approach runs towards a near-singular goal: at full speed joint 4 needed up to 155 rad/s^2 to follow the path
+# (the limit is 6), the lateral motion went the wrong way, the fruit left the image and the pick was lost
+
+
+@pytest.mark.parametrize("seed", SINGULAR_PATH_SEEDS)
+def test_the_approach_slows_where_its_path_bends_towards_a_singular_pose(jaka, seed):
+    """Where the joint speeds an approach takes change steeply along its path (a near-singular pose ahead), the profile
+    slows so that the joints can follow (``fast.bend_accel_share``) and the pick is reached; with no such limit the
+    camera comes into the near-singular poses fast and the pick is lost."""
+    ends = {}
+    for share in (FAST.fast.bend_accel_share, 0.0):
+        cfg = from_dict({"fast": {"bend_accel_share": share}}, FAST)
+        scenario = point_scenario("wide", jaka, cfg, seed, randomize=True)
+        servo = Servo(jaka, cfg)
+        record = run_trial(scenario.point_sim(jaka, cfg), servo)
+        near_singular = [abs(t.v_cam_cmd_m_s[2]) for t in record.telemetry if t.sigma_min < 0.25]
+        ends[share] = servo.status, max(near_singular, default=0.0), record.final_fruit_cam_m
+    (status, slowed, final), (unlimited_status, unlimited, _) = ends[FAST.fast.bend_accel_share], ends[0.0]
+    assert status is Status.REACHED and np.linalg.norm(final - [0.0, 0.0, FAST.control.z_star_m]) < 0.003
+    assert unlimited_status is not Status.REACHED
+    assert slowed < unlimited  # the approach's speed where sigma < 0.25

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fruitservo.config import FruitservoConfig, from_dict
-from fruitservo.control.approach import ApproachProfile, view_keeping_depth
+from fruitservo.control.approach import ApproachProfile, stopping_distance, view_keeping_depth
 from fruitservo.control.dls import DampedJacobian
 from fruitservo.control.ibvs import (
     filtered_derivative, finishing_gain, image_error, interaction_matrix, pd_camera_velocity, retreat_speed,
@@ -56,6 +56,7 @@ CAMERA_SPEED_CHECKED = 0.8  # fast: a command is checked where it acts once over
 CAMERA_SPEED_AHEAD = 2.0  # the wanted velocity is held inside the limit this many intervals further on as well
 CAMERA_SPEED_TRIES = 3  # a command over the limit is taken again at most this many times
 CAMERA_SPEED_MARGIN = 0.99  # each time aiming this far under the limit
+BEND_STEP_M = 0.005  # fast: the approach path's bend is taken by steps of this length along it, m
 MOVE_SAMPLE_S = 0.02  # a planned joint move is checked against the workspace box this often along its way, s
 
 
@@ -615,7 +616,7 @@ class Servo:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
         damped = DampedJacobian(J, sing.lambda0, sing.w0, sing.length_scale)  # one SVD for every solve of this cycle
-        v_z = self._approach_speed(plan, du, dv, r_px, damped, R_base_cam, t_s)
+        v_z = self._approach_speed(plan, du, dv, r_px, damped, R_base_cam, q, t_s)
         if hidden:  # on the dead-reckoned depth no faster than eq. 8, whose speed falls with the depth (fast's profile
             v_z = min(v_z, plan.v_z_m_s)  # would carry the camera on at full speed)
         error = np.array([-du, -dv])
@@ -737,14 +738,45 @@ class Servo:
         z_fit = view_keeping_depth(du, dv, z_m, cam.width_px / 2, cam.height_px / 2, HOLD_EDGE_PX, r_px)
         return z_fit if self._sup.outline_wait.holds(z_m, z_fit, t_s, self.cfg.depth.radius_hold_s) else 0.0
 
-    def _approach_share(self, damped: DampedJacobian, R_base_cam: Array) -> tuple[float, float]:
+    def _approach_share(self, damped: DampedJacobian, R_base_cam: Array, q: Array, remaining_m: float) -> tuple[float, float]:
         """The largest share of a joint's speed limit that 1 m/s of approach along the optical axis takes in this
-        pose, and of its acceleration limit that 1 m/s^2 takes (the paper's damped solution of eq. 15)."""
-        unit = np.abs(damped.solve(np.concatenate([R_base_cam[:, 2], np.zeros(3)])).qd_rad_s)
-        return float(np.max(unit / self._qd_max)), float(np.max(unit)) / self.cfg.limits.joint_accel_rad_s2
+        pose, and of its acceleration limit that 1 m/s^2 takes (the paper's damped solution of eq. 15).
+
+        The speed share also keeps the approach path's bend inside ``fast.bend_accel_share`` of the joints'
+        acceleration limit a: with u(s) the joint speeds that 1 m/s of approach takes at s metres along the path,
+        a camera at constant speed v needs joint accelerations u'(s) v^2, so v <= sqrt(share a / max|u'|) (the
+        velocity limit of time-optimal path parametrisation). Near a singular pose u' grows like 1 / sigma^2: at
+        full speed the joints cannot follow, the lateral motion is lost and the fruit leaves the view. u' is taken
+        where the camera could still stop (``_path_bend``), so the profile slows before it gets there."""
+        fast, lim = self.cfg.fast, self.cfg.limits
+        unit = damped.solve(np.concatenate([R_base_cam[:, 2], np.zeros(3)])).qd_rad_s
+        speed_share = float(np.max(np.abs(unit) / self._qd_max))
+        if fast.bend_accel_share > 0.0:
+            ahead_m = min(max(remaining_m, 0.0), stopping_distance(self._profile.v_m_s, fast.accel_m_s2, fast.jerk_m_s3))
+            bend = self._path_bend(q, unit, ahead_m)
+            speed_share = max(speed_share, math.sqrt(bend / (fast.bend_accel_share * lim.joint_accel_rad_s2)))
+        return speed_share, float(np.max(np.abs(unit))) / lim.joint_accel_rad_s2
+
+    def _approach_joint_speeds(self, q: Array) -> Array:
+        """u: the joint speeds (damped, eq. 15-16) that 1 m/s of camera advance along its optical axis takes at ``q``."""
+        sing = self.cfg.singularity
+        T_base_ee, J = self.arm.kinematics(q, self.T_ee_cam[:3, 3])
+        axis = T_base_ee[:3, :3] @ self.T_ee_cam[:3, 2]
+        return DampedJacobian(J, sing.lambda0, sing.w0, sing.length_scale).solve(np.concatenate([axis, np.zeros(3)])).qd_rad_s
+
+    def _path_bend(self, q: Array, unit: Array, ahead_m: float) -> float:
+        """max_j |du_j/ds| of the approach path from ``q`` (``unit`` = u there), rad per m^2: the larger of its mean
+        over the next ``ahead_m`` and its value there, each by a step of BEND_STEP_M along the path."""
+        q_ahead, u_ahead, mean = q, unit, 0.0
+        if ahead_m > BEND_STEP_M:
+            q_ahead = q + unit * ahead_m
+            u_ahead = self._approach_joint_speeds(q_ahead)
+            mean = float(np.max(np.abs(u_ahead - unit))) / ahead_m
+        there = float(np.max(np.abs(self._approach_joint_speeds(q_ahead + u_ahead * BEND_STEP_M) - u_ahead))) / BEND_STEP_M
+        return max(mean, there)
 
     def _approach_speed(self, plan: DepthPlan, du: float, dv: float, r_px: float, damped: DampedJacobian, R: Array,
-                        t_s: float) -> float:
+                        q: Array, t_s: float) -> float:
         """v_z of the cycle: eq. 8's (the plan's), or with ``fast`` the time-optimal profile's (kept where the
         fruit's centre stays in view, and its whole outline while the laser cannot be on it), either way held at
         the depth where the radius can still be measured (``_hold_depth``)."""
@@ -757,7 +789,8 @@ class Servo:
                        self._outline_depth(du, dv, r_px, plan.z_m, t_s))
             target = max(ctl.z_star_m if hold is None else hold, view)
             final = target == ctl.z_star_m
-            return self._profile.speed(plan.z_m - target, self._dt_s, final, self._approach_share(damped, R),
+            return self._profile.speed(plan.z_m - target, self._dt_s, final,
+                                       self._approach_share(damped, R, q, plan.z_m - ctl.z_star_m),
                                        self._stop_band_m(t_s) if final else None)
         v_z = plan.v_z_m_s
         if hold is not None and plan.z_m <= hold + HOLD_BAND_M:
