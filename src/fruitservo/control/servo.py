@@ -766,7 +766,8 @@ class Servo:
 
     def _path_bend(self, q: Array, unit: Array, ahead_m: float) -> float:
         """max_j |du_j/ds| of the approach path from ``q`` (``unit`` = u there), rad per m^2: the larger of its mean
-        over the next ``ahead_m`` and its value there, each by a step of BEND_STEP_M along the path."""
+        over the next ``ahead_m`` (one step of that length, when longer than BEND_STEP_M) and its value there (a step
+        of BEND_STEP_M on). The path is followed to first order, q + u ds."""
         q_ahead, u_ahead, mean = q, unit, 0.0
         if ahead_m > BEND_STEP_M:
             q_ahead = q + unit * ahead_m
