@@ -157,6 +157,12 @@ class _Supervision:
     detail: str = ""
 
 
+def _advance_joint_speeds(damped: DampedJacobian, axis_base: Array) -> Array:
+    """u: the joint speeds (eq. 15 with eq. 16's damping) that 1 m/s of camera advance along ``axis_base`` (its optical
+    axis in the base frame) takes, rad/s per m/s."""
+    return damped.solve(np.concatenate([axis_base, np.zeros(3)])).qd_rad_s
+
+
 def _seen_in_base(T_base_cam: Array, du_px: float, dv_px: float, z_m: float, f_px: float) -> Array:
     """The point seen at (du, dv) px from the principal point at depth ``z_m``, in the base frame, m."""
     return transform_point(T_base_cam, np.array([du_px * z_m / f_px, dv_px * z_m / f_px, z_m]))
@@ -556,7 +562,7 @@ class Servo:
         own motion (translation and rotation) since it was last seen: where the fruit fills the image the laser
         carries the last stretch, as in the paper, for the depth; where the arm's own links hide it (``hidden``),
         the dead-reckoned place gives the depth as well and the stages go on as with an image."""
-        cam, ctl, dep, sing = self.cfg.camera, self.cfg.control, self.cfg.depth, self.cfg.singularity
+        cam, ctl, dep = self.cfg.camera, self.cfg.control, self.cfg.depth
         if obs is None:
             assert self._fruit_base_m is not None  # _fills_image and _hidden_by_arm checked it
             fruit_cam = T_base_cam[:3, :3].T @ (self._fruit_base_m - T_base_cam[:3, 3])
@@ -615,7 +621,7 @@ class Servo:
         if arrival:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
-        damped = DampedJacobian(J, sing.lambda0, sing.w0, sing.length_scale)  # one SVD for every solve of this cycle
+        damped = self._damped(J)  # one SVD for every solve of this cycle
         v_z = self._approach_speed(plan, du, dv, r_px, damped, R_base_cam, q, t_s)
         if hidden:  # on the dead-reckoned depth no faster than eq. 8, whose speed falls with the depth (fast's profile
             v_z = min(v_z, plan.v_z_m_s)  # would carry the camera on at full speed)
@@ -749,20 +755,24 @@ class Servo:
         full speed the joints cannot follow, the lateral motion is lost and the fruit leaves the view. u' is taken
         where the camera could still stop (``_path_bend``), so the profile slows before it gets there."""
         fast, lim = self.cfg.fast, self.cfg.limits
-        unit = damped.solve(np.concatenate([R_base_cam[:, 2], np.zeros(3)])).qd_rad_s
-        speed_share = float(np.max(np.abs(unit) / self._qd_max))
+        unit = _advance_joint_speeds(damped, R_base_cam[:, 2])
+        size = np.abs(unit)
+        speed_share = float((size / self._qd_max).max())
         if fast.bend_accel_share > 0.0:
             ahead_m = min(max(remaining_m, 0.0), stopping_distance(self._profile.v_m_s, fast.accel_m_s2, fast.jerk_m_s3))
             bend = self._path_bend(q, unit, ahead_m)
             speed_share = max(speed_share, math.sqrt(bend / (fast.bend_accel_share * lim.joint_accel_rad_s2)))
-        return speed_share, float(np.max(np.abs(unit))) / lim.joint_accel_rad_s2
+        return speed_share, float(size.max()) / lim.joint_accel_rad_s2
 
     def _approach_joint_speeds(self, q: Array) -> Array:
-        """u: the joint speeds (damped, eq. 15-16) that 1 m/s of camera advance along its optical axis takes at ``q``."""
-        sing = self.cfg.singularity
+        """u at ``q``: ``_advance_joint_speeds`` in that pose."""
         T_base_ee, J = self.arm.kinematics(q, self.T_ee_cam[:3, 3])
-        axis = T_base_ee[:3, :3] @ self.T_ee_cam[:3, 2]
-        return DampedJacobian(J, sing.lambda0, sing.w0, sing.length_scale).solve(np.concatenate([axis, np.zeros(3)])).qd_rad_s
+        return _advance_joint_speeds(self._damped(J), T_base_ee[:3, :3] @ self.T_ee_cam[:3, 2])
+
+    def _damped(self, J: Array) -> DampedJacobian:
+        """The SVD of ``J`` and its eq. 16 damping (``[singularity]``)."""
+        sing = self.cfg.singularity
+        return DampedJacobian(J, sing.lambda0, sing.w0, sing.length_scale)
 
     def _path_bend(self, q: Array, unit: Array, ahead_m: float) -> float:
         """max_j |du_j/ds| of the approach path from ``q`` (``unit`` = u there), rad per m^2: the larger of its mean
