@@ -133,10 +133,12 @@ class FruitservoNode(Node):
         # that publishes reliably (image_transport's default), at the price of retransmission delays.
         image_qos = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE) if get("image_reliable") \
             else qos_profile_sensor_data
-        self.create_subscription(image_type, topic, self._on_image, image_qos)
+        # The executor runs the callbacks that are ready together in the order their subscriptions were made:
+        # the image's comes last, so that a cycle runs on the joint state and range that arrived with its image.
         self.create_subscription(CameraInfo, get("camera_info_topic"), self._on_camera_info, qos_profile_sensor_data)
         self.create_subscription(Range, get("range_topic"), self._on_range, qos_profile_sensor_data)
         self.create_subscription(JointState, get("joint_state_topic"), self._on_joints, qos_profile_sensor_data)
+        self.create_subscription(image_type, topic, self._on_image, image_qos)
         self._cmd_pub = self.create_publisher(Float64MultiArray, get("command_topic"), 10)
         self._status_pub = self.create_publisher(String, "~/status", 10)
         self.create_service(Trigger, "~/start_pick", self._srv_start)
