@@ -32,6 +32,10 @@ PERIOD = CFG.control.period_s
 # Images are published reliably, as image_transport does, and the node subscribes so (image_reliable):
 # a best-effort 900 kB image is lost whole when one of its fragments is, often on a loaded machine.
 RELIABLE = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+# The bench lets its clock and small sensor messages arrive before it sends the next: on a loaded machine a
+# best-effort joint state or range sent together with a 900 kB image was lost for up to 8 frames in a row,
+# and the node braked for them (stale inputs), so the pick depended on the load.
+SETTLE_S = 0.005
 
 
 def stamp(msg, t):
@@ -103,7 +107,7 @@ class Bench:
         now = Clock()
         now.clock.sec, now.clock.nanosec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
         self.clock.publish(now)
-        self.spin_until(time.monotonic() + 0.003)
+        self.spin_until(time.monotonic() + SETTLE_S)
 
     def publish(self, frame, now):
         """The frame's messages stamped at ``now`` (the image as old as the simulated camera's latency)."""
@@ -118,6 +122,7 @@ class Bench:
                           k=[cam.f_px, 0.0, cam.u0_px, 0.0, cam.f_px, cam.v0_px, 0.0, 0.0, 1.0])
         stamp(info, now)
         self.info.publish(info)
+        self.spin_until(time.monotonic() + SETTLE_S)
         if self.compressed:
             ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
             img = CompressedImage(format="jpeg", data=jpeg.tobytes())
@@ -150,9 +155,10 @@ def _ended(statuses):
 
 
 def _check_and_report(bench, sim, jaka, final, label, compressed, bound):
-    assert final is not None and final["status"] == "reached", [
-        {k: s.get(k) for k in ("image_stamp_s", "status", "detail", "stage", "e_px", "dropped", "safety")}
-        for s in bench.statuses[-8:]]
+    assert final is not None and final["status"] == "reached", "the node's cycles:\n" + "\n".join(
+        f"{s['image_stamp_s']:.2f} s {s.get('status')} {s.get('stage')} {s.get('detail')!r} e {s.get('e_px')} "
+        f"z {s.get('z_m')} dropped {s.get('dropped')} safety {s.get('safety_detail')!r}"
+        for s in bench.statuses if s.get("image_stamp_s") is not None)
     for _ in range(3):
         sim.apply(np.zeros(6))
     error_ros = float(np.linalg.norm(sim.sense().fruit_cam_m * 1000 - [0, 0, CFG.control.z_star_m * 1000]))
@@ -160,7 +166,8 @@ def _check_and_report(bench, sim, jaka, final, label, compressed, bound):
     latency = np.array([s["latency_ms"] for s in bench.statuses if "latency_ms" in s])
     print(f"\nROS 2 pick ({'compressed' if compressed else 'raw'} images, {label}): final error {error_ros:.2f} mm "
           f"(in-process {in_process:.2f} mm); node latency per cycle median {np.median(latency):.2f} ms, "
-          f"p99 {np.percentile(latency, 99):.2f} ms")
+          f"p99 {np.percentile(latency, 99):.2f} ms; cycles braked by the safety layer "
+          f"{sum(1 for s in bench.statuses if s.get('safety'))}")
     assert error_ros <= bound and abs(error_ros - in_process) <= bound - 0.5
     return error_ros
 
