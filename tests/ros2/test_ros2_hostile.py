@@ -3,6 +3,7 @@ keeps commanding rest or the pick inside the limits; killed mid-move it leaves a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -43,6 +44,15 @@ def good_messages(frame, joint_names, t: float) -> dict:
     img = _stamp(Image(height=cam.height_px, width=cam.width_px, encoding="rgb8", step=cam.width_px * 3,
                        data=frame.image.tobytes()), t)
     return {"joints": js, "range": rng, "image": img}
+
+
+def with_sensor_noise(frame, rng):
+    """The frame with one level of noise on one pixel, as a real camera's frames have: the rendered view from an arm
+    at rest, or just starting to move after a long cycle, is otherwise the same image again, and the frozen-camera
+    watch stops the arm for it."""
+    image = frame.image.copy()
+    image.flat[rng.integers(image.size)] ^= 1
+    return dataclasses.replace(frame, image=image)
 
 
 def malformed_messages(joint_names) -> list[tuple[str, object]]:
@@ -258,6 +268,43 @@ def test_stop_then_start_does_not_move_and_camera_info_while_braking_changes_not
         assert node.node.cfg.camera == CFG.camera
         assert node.node._srv_reset(Trigger.Request(), Trigger.Response()).success and node.start()
     _check_commands(node.commands, jaka.limits.qd_max_rad_s)
+    node.close()
+
+
+def test_after_a_long_first_cycle_the_watchdog_waits_for_the_images_that_queued(ros_context, jaka):
+    """A pick's first cycle with the fruit in view takes the reach decision (up to a second on a slow machine). The
+    executor runs the overdue watchdog timer before the images that queued meanwhile: counted from the start of that
+    cycle it ran a cycle without an image, whose servo found the fruit unseen for longer than
+    ``limits.lost_timeout_s`` and ended the pick as lost. It counts from when the command went out."""
+    node = InProcessNode(ros_context)
+    period, slow_s, noise = CFG.control.period_s, 2.0 * CFG.limits.lost_timeout_s, np.random.default_rng(0)
+    scenario = sim_scenario("paper-nonsingular", jaka, CFG, seed=0)
+    with scenario.make_sim(jaka, CFG) as sim:
+        def frame():
+            node.t += period
+            for kind, msg in good_messages(with_sensor_noise(sim.sense(), noise), jaka.joint_names, node.t).items():
+                node.feed(kind, msg)
+            sim.apply(node.commands[-1])
+
+        node.t = 3000.0
+        frame()
+        assert node.start()
+        cycle = node.node.loop.cycle
+
+        def slow_cycle(*args):  # the reach decision takes slow_s on the node's clock
+            out = cycle(*args)
+            node.t += slow_s
+            node.node.loop.cycle = cycle
+            return out
+
+        node.node.loop.cycle = slow_cycle
+        frame()
+        sent = len(node.commands)
+        node.node._watchdog()
+        assert len(node.commands) == sent, "the watchdog ran a cycle right after the long one"
+        for _ in range(10):
+            frame()
+        assert node.node.loop.servo.status.value == "running" and np.any(node.commands[-1])
     node.close()
 
 

@@ -121,7 +121,7 @@ class FruitservoNode(Node):
         self._joints: JointReading | None = None  # the newest reading not yet given to a cycle
         self._range: RangeReading | None = None
         self._q_known = False
-        self._last_cycle_s = -math.inf  # the node clock's time of the last cycle
+        self._last_cycle_s = -math.inf  # the node clock's time when the last cycle sent its command
         self._intrinsics_seen = (self.cfg.camera, 0)  # last CameraInfo intrinsics and how often in a row
         self.refusals: Counter[str] = Counter()
         self.last_refusal = ""
@@ -235,7 +235,10 @@ class FruitservoNode(Node):
         self._joints = self._range = None
         cycle = self.loop.cycle(inputs)
         self._publish(cycle.command_rad_s)
-        self._last_cycle_s = inputs.now_s
+        # The watchdog counts from when the command went out: after a long cycle (a pick's first runs its reach
+        # decision, up to a second on a slow machine) the images that queued meanwhile come next, not a cycle
+        # without an image, whose servo would find the fruit unseen since before the decision and call it lost.
+        self._last_cycle_s = self.now_s()
         latency_ms = (time.monotonic() - received_mono_s) * 1e3
         self.latencies_ms.append(latency_ms)
         status = {"active": self.loop.active, "image_stamp_s": None if frame is None else frame.stamp_s,
