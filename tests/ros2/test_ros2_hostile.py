@@ -341,15 +341,22 @@ def test_killed_mid_move_the_node_brakes_and_leaves_a_zero_command(bench_context
 
     scenario = sim_scenario("paper-nonsingular", jaka, CFG, seed=0)
     with scenario.make_sim(jaka, CFG) as sim:
+        applied, noise = [time.monotonic()], np.random.default_rng(0)
+
         def publish_frame():  # stamped on the node's clock: the wall clock
-            msgs = good_messages(sim.sense(), jaka.joint_names, bench.get_clock().now().nanoseconds * 1e-9)
+            # The arm runs the newest command for every control period that has passed, as a velocity controller
+            # does: on a loaded machine a frame can take several.
+            periods = min(25, max(1, round((time.monotonic() - applied[0]) / CFG.control.period_s)))
+            applied[0] = time.monotonic()
+            for _ in range(periods if commands else 0):
+                sim.apply(commands[-1])
+            msgs = good_messages(with_sensor_noise(sim.sense(), noise), jaka.joint_names,
+                                 bench.get_clock().now().nanoseconds * 1e-9)
             pubs["joints"].publish(msgs["joints"])
             pubs["range"].publish(msgs["range"])
             spin(0.005)
             pubs["image"].publish(msgs["image"])
             spin(0.06)
-            if commands:
-                sim.apply(commands[-1])
 
         for _ in range(3):
             publish_frame()
