@@ -10,7 +10,9 @@ the simulators (``run_trial``), a plain-Python hardware loop (``run_devices``, s
 2. a camera image goes through perception (a simulator may hand over the observation itself); while
    the servo moves the arm to a viewing pose the lock starts afresh each cycle;
 3. ``Servo.step`` on the loop's clock;
-4. the safety layer filters the command;
+4. the safety layer filters the command, at the time it goes out where ``cycle`` is given the clock
+   (the ROS 2 node: a long cycle, such as a pick's first, which takes the reach decision, has made
+   its readings older by then, and the arm starts moving only then);
 5. the pick ends (``active`` false) once the servo has stopped and the arm is at rest.
 """
 
@@ -104,10 +106,11 @@ class PickLoop:
         return ""
 
     # --- the cycle ---------------------------------------------------------------------------------
-    def cycle(self, inputs: Inputs, planned: Array | None = None) -> Cycle:
+    def cycle(self, inputs: Inputs, planned: Array | None = None, clock: Callable[[], float] | None = None) -> Cycle:
         """Readings in, the command out (see the module's docstring). ``planned``: a joint-velocity command
         planned elsewhere (a task sequence's joint move or pull, rad/s) to send instead of the servo's, while
-        no pick is active; it meets the same stamp checks and the same safety layer, and perception rests."""
+        no pick is active; it meets the same stamp checks and the same safety layer, and perception rests.
+        ``clock``: the loop's clock, read once more when the command goes out (None: at ``inputs.now_s``)."""
         now, dropped = inputs.now_s, list[str]()
         if inputs.joints is not None and self._accept("joints", inputs.joints.stamp_s, now, dropped):
             self._q = np.asarray(inputs.joints.q_rad, dtype=float)
@@ -127,7 +130,7 @@ class PickLoop:
         if self.safety is None:
             out, verdict = qd, PASSED
         else:
-            out, verdict = self.safety.filter(qd, self._q, now)
+            out, verdict = self.safety.filter(qd, self._q, now if clock is None else clock())
         if self.active and self.servo.status is not Status.RUNNING and not np.any(out):
             self.active = False
         return Cycle(out, telemetry, verdict, tuple(dropped))

@@ -47,9 +47,8 @@ def good_messages(frame, joint_names, t: float) -> dict:
 
 
 def with_sensor_noise(frame, rng):
-    """The frame with one level of noise on one pixel, as a real camera's frames have: the rendered view from an arm
-    at rest, or just starting to move after a long cycle, is otherwise the same image again, and the frozen-camera
-    watch stops the arm for it."""
+    """The frame with one level of noise on one pixel, as a real camera's frames have (the rendered view is the same
+    image again wherever the arm has not moved by a pixel's worth)."""
     image = frame.image.copy()
     image.flat[rng.integers(image.size)] ^= 1
     return dataclasses.replace(frame, image=image)
@@ -271,18 +270,20 @@ def test_stop_then_start_does_not_move_and_camera_info_while_braking_changes_not
     node.close()
 
 
-def test_after_a_long_first_cycle_the_watchdog_waits_for_the_images_that_queued(ros_context, jaka):
-    """A pick's first cycle with the fruit in view takes the reach decision (up to a second on a slow machine). The
-    executor runs the overdue watchdog timer before the images that queued meanwhile: counted from the start of that
-    cycle it ran a cycle without an image, whose servo found the fruit unseen for longer than
-    ``limits.lost_timeout_s`` and ended the pick as lost. It counts from when the command went out."""
+def test_after_a_long_first_cycle_the_node_brakes_for_its_old_readings_then_picks(ros_context, jaka):
+    """A pick's first cycle with the fruit in view takes the reach decision (up to a second on a slow machine).
+    Its command goes out on readings that old, so the safety layer brakes it; the executor then runs the overdue
+    watchdog timer before the images that queued meanwhile, and the watchdog must count from when that command
+    went out (counted from the cycle's start, it ran a cycle without an image, whose servo found the fruit unseen
+    for longer than ``limits.lost_timeout_s`` and ended the pick as lost). The queued images show the arm at rest
+    (a noise-free render, the same image again): no frozen camera, since the arm has not moved."""
     node = InProcessNode(ros_context)
-    period, slow_s, noise = CFG.control.period_s, 2.0 * CFG.limits.lost_timeout_s, np.random.default_rng(0)
+    period, slow_s = CFG.control.period_s, 2.0 * CFG.limits.lost_timeout_s
     scenario = sim_scenario("paper-nonsingular", jaka, CFG, seed=0)
     with scenario.make_sim(jaka, CFG) as sim:
         def frame():
             node.t += period
-            for kind, msg in good_messages(with_sensor_noise(sim.sense(), noise), jaka.joint_names, node.t).items():
+            for kind, msg in good_messages(sim.sense(), jaka.joint_names, node.t).items():
                 node.feed(kind, msg)
             sim.apply(node.commands[-1])
 
@@ -291,20 +292,21 @@ def test_after_a_long_first_cycle_the_watchdog_waits_for_the_images_that_queued(
         assert node.start()
         cycle = node.node.loop.cycle
 
-        def slow_cycle(*args):  # the reach decision takes slow_s on the node's clock
-            out = cycle(*args)
+        def slow_cycle(*args, **kwargs):  # the reach decision takes slow_s on the node's clock
             node.t += slow_s
             node.node.loop.cycle = cycle
-            return out
+            return cycle(*args, **kwargs)
 
         node.node.loop.cycle = slow_cycle
         frame()
         sent = len(node.commands)
+        assert not np.any(node.commands[-1]), "a command went out on readings older than safety.max_input_age_s"
         node.node._watchdog()
         assert len(node.commands) == sent, "the watchdog ran a cycle right after the long one"
-        for _ in range(10):
+        for _ in range(15):
             frame()
-        assert node.node.loop.servo.status.value == "running" and np.any(node.commands[-1])
+        assert node.node.loop.servo.status.value == "running" and not node.node.loop.safety.latched
+        assert np.any(node.commands[-1])
     node.close()
 
 

@@ -233,7 +233,7 @@ class FruitservoNode(Node):
             return
         inputs = Inputs(self.now_s(), self._joints, frame, self._range)
         self._joints = self._range = None
-        cycle = self.loop.cycle(inputs)
+        cycle = self.loop.cycle(inputs, clock=self.now_s)
         self._publish(cycle.command_rad_s)
         # The watchdog counts from when the command went out: after a long cycle (a pick's first runs its reach
         # decision, up to a second on a slow machine) the images that queued meanwhile come next, not a cycle
