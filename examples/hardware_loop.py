@@ -91,7 +91,8 @@ def main() -> int:
         clock = MonotonicClock()
         loop = PickLoop(servo, safety, make_perception(cfg))
     try:
-        cycles = run_devices(loop, camera, laser, driver, clock, cfg.control.period_s, report)
+        cycles = run_devices(loop, camera, laser, driver, clock, cfg.control.period_s, report,
+                             send_clock=None if args.sim else clock.now)  # a command is judged when it goes out
     except KeyboardInterrupt:
         loop.stop("Ctrl-C")
         while safety.output.any():  # brake to rest through the same loop, then leave a zero command

@@ -11,8 +11,9 @@ the simulators (``run_trial``), a plain-Python hardware loop (``run_devices``, s
    the servo moves the arm to a viewing pose the lock starts afresh each cycle;
 3. ``Servo.step`` on the loop's clock;
 4. the safety layer filters the command, at the time it goes out where ``cycle`` is given the clock
-   (the ROS 2 node: a long cycle, such as a pick's first, which takes the reach decision, has made
-   its readings older by then, and the arm starts moving only then);
+   (the ROS 2 node, and ``run_devices`` on hardware: a long cycle, such as a pick's first, which
+   takes the reach decision, has made its readings older by then, and the arm starts moving only
+   then);
 5. the pick ends (``active`` false) once the servo has stopped and the arm is at rest.
 """
 
@@ -161,11 +162,11 @@ class PickLoop:
 
 # --- drivers ---------------------------------------------------------------------------------------
 def device_cycle(loop: PickLoop, camera: Camera, laser: RangeSensor | None, arm: ArmInterface, now_s: float,
-                 planned: Array | None = None) -> Cycle:
-    """One cycle on devices at ``now_s``: read the arm, the camera and the laser, cycle (``planned``: see
+                 planned: Array | None = None, clock: Callable[[], float] | None = None) -> Cycle:
+    """One cycle on devices at ``now_s``: read the arm, the camera and the laser, cycle (``planned``, ``clock``: see
     ``PickLoop.cycle``), command the arm."""
     inputs = Inputs(now_s, arm.joint_state(), camera.read(), laser.read() if laser is not None else None)
-    cycle = loop.cycle(inputs, planned)
+    cycle = loop.cycle(inputs, planned, clock)
     arm.command(cycle.command_rad_s)
     return cycle
 
@@ -173,17 +174,19 @@ def device_cycle(loop: PickLoop, camera: Camera, laser: RangeSensor | None, arm:
 def run_devices(
     loop: PickLoop, camera: Camera, laser: RangeSensor | None, arm: ArmInterface, clock: Clock, period_s: float,
     on_cycle: Callable[[Cycle], None] | None = None, max_cycles: int | None = None, settle_cycles: int = 100,
-    at_rest: Callable[[], bool] | None = None,
+    at_rest: Callable[[], bool] | None = None, send_clock: Callable[[], float] | None = None,
 ) -> int:
     """Run ``loop`` on devices until the pick has ended and the arm is at rest (or ``max_cycles``): each
     period, read the arm, the camera and the laser, cycle, command the arm. Returns the cycles run.
 
     The arm is at rest once a zero command went out and ``at_rest`` (when the arm can tell) says so;
-    ``settle_cycles`` bounds how long an ended pick waits for that."""
+    ``settle_cycles`` bounds how long an ended pick waits for that. ``send_clock``: on hardware, the clock's own
+    reading, taken again when each command goes out (``PickLoop.cycle``); a simulator's ``clock`` senses its engine
+    when read, so a simulated run gives none."""
     k, ended = 0, None
     while max_cycles is None or k < max_cycles:
         start = clock.now()
-        cycle = device_cycle(loop, camera, laser, arm, start)
+        cycle = device_cycle(loop, camera, laser, arm, start, clock=send_clock)
         if on_cycle is not None:
             on_cycle(cycle)
         k += 1

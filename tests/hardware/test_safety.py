@@ -10,8 +10,10 @@ from fruitservo.backends.safety import SafetyLayer, Stop, StreamWatch
 from fruitservo.config import ConfigError, FruitservoConfig, from_dict
 from fruitservo.control.servo import Servo
 from fruitservo.experiments.faults import FAULTS, passed, run_fault_table, summarize_faults
-from fruitservo.loop import Inputs, PickLoop
+from fruitservo.loop import Inputs, PickLoop, run_devices
 from fruitservo.backends.protocols import JointReading
+from fruitservo.sim.devices import EngineDevices
+from fruitservo.sim.scenarios import paper_nonsingular
 
 CFG = FruitservoConfig()
 ACCEL, PERIOD = CFG.limits.joint_accel_rad_s2, CFG.control.period_s
@@ -86,6 +88,22 @@ def test_a_stale_input_brakes_and_motion_resumes_once_fresh(jaka):
     fresh(safety, 0.8)
     out, status = safety.filter(np.full(6, 0.2), Q_START, 0.8)
     assert status.ok and 0.0 < out[0] <= ACCEL * PERIOD + 1e-12  # ramped, not a jump
+
+
+@pytest.mark.parametrize("late_s", [0.0, 2.0 * CFG.safety.max_input_age_s])
+def test_on_hardware_a_command_is_judged_when_it_goes_out(jaka, late_s):
+    """``run_devices`` with a ``send_clock`` (hardware) reads it when each command goes out: a cycle that took longer
+    than ``safety.max_input_age_s`` (here every one, the send clock ``late_s`` after the cycle's start) sends its
+    command on readings that old, and the safety layer brakes it; sent in time, the same pick moves the arm."""
+    devices = EngineDevices(paper_nonsingular(jaka, CFG).point_sim(jaka, CFG))
+    loop, cycles = PickLoop(Servo(jaka, CFG), SafetyLayer(jaka, CFG)), []
+    run_devices(loop, devices.camera, devices.laser, devices.arm, devices.clock, PERIOD, cycles.append, max_cycles=25,
+                send_clock=lambda: devices.time_s() + late_s)
+    moved = [c for c in cycles if np.any(c.command_rad_s)]
+    if late_s:
+        assert not moved and all(Stop.STALE_IMAGE in c.safety.reasons for c in cycles)
+    else:
+        assert len(moved) > 10 and all(c.safety.ok for c in cycles)
 
 
 @pytest.mark.parametrize("command", [np.zeros(5), np.zeros(7), np.zeros((2, 6)), "fast", None, [1, 2, "x", 4, 5, 6],
