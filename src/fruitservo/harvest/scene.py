@@ -44,8 +44,8 @@ FINGER_LENGTH_M = 0.075       # from the hinge: past where the pad meets a centr
                               # branch and the next apple behind it (``docs/harvest.md``)
 FINGER_PAD_M = 0.008          # the rubber pad's radius (a capsule round the finger's axis)
 FINGER_RIM_M = 0.055          # the hinges' distance from the optical axis
-FINGER_OPEN_RAD = -0.25       # finger angle when open (negative: outwards): the tips 74 mm off the axis, outside
-                              # the image's corners
+FINGER_OPEN_RAD = -0.25       # finger angle when open (negative: outwards): the tips 74 mm off the axis, at the
+                              # image's corners
 FINGER_RELEASE_RAD = -0.9     # over the bin they open this wide: the finger below, which carries the fruit's
                               # weight, drops away steeply (opened only to FINGER_OPEN_RAD it was a ramp the fruit
                               # rolled down and off, out over the bin's far wall); its tip stays ~30 mm above the rim
