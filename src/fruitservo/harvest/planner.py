@@ -1,6 +1,10 @@
 """Collision-free joint paths for the harvest's free moves: the straight joint path when it is clear, else
 OMPL's RRT-Connect in joint space, its path shortened by OMPL's simplifier.
 
+The planner's budget is a number of pose checks, not a time: a time budget makes the harvest's outcome
+depend on the machine and its load (the same twenty trees gave 78 collisions on one run and 79 on the
+next, on one machine), a budget of work plans alike everywhere.
+
 A path is a list of joint-space waypoints; the moves between them run along straight joint-space
 lines (phase-synchronized, ``control.reposition.plan_joint_move``), so the segments checked here are
 the segments driven. A pose is valid when it is inside the joint limits less a margin and the arm
@@ -36,9 +40,9 @@ ou.RNG.setSeed(PLANNER_SEED)
 
 
 def plan_path(q_from: Array, q_to: Array, valid: Callable[[Array], bool], lo: Array, hi: Array,
-              time_s: float) -> list[Array] | None:
+              checks: int) -> list[Array] | None:
     """Waypoints after ``q_from`` ending at ``q_to`` whose straight segments are all valid, or None: the straight
-    path if it is clear, else RRT-Connect's within ``time_s`` of planning, simplified."""
+    path if it is clear, else RRT-Connect's within ``checks`` pose checks of its search, simplified."""
     q_from, q_to = np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)
     if not valid(q_to):
         return None
@@ -52,7 +56,14 @@ def plan_path(q_from: Array, q_to: Array, valid: Callable[[Array], bool], lo: Ar
         bounds.setHigh(i, float(max(hi[i], q_from[i])))
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(lambda s: bool(valid(np.array([s[i] for i in range(n)]))))
+    spent = 0
+
+    def checked(state: ob.State) -> bool:
+        nonlocal spent
+        spent += 1
+        return bool(valid(np.array([state[i] for i in range(n)])))
+
+    setup.setStateValidityChecker(checked)
     info = setup.getSpaceInformation()
     info.setStateValidityCheckingResolution(CHECK_STEP_RAD / max(space.getMaximumExtent(), 1e-9))
     start, goal = space.allocState(), space.allocState()
@@ -60,7 +71,7 @@ def plan_path(q_from: Array, q_to: Array, valid: Callable[[Array], bool], lo: Ar
         start[i], goal[i] = float(q_from[i]), float(q_to[i])
     setup.setStartAndGoalStates(start, goal)
     setup.setPlanner(og.RRTConnect(info))
-    if not setup.solve(time_s) or not setup.haveExactSolutionPath():
+    if not setup.solve(ob.PlannerTerminationCondition(lambda: spent >= checks)) or not setup.haveExactSolutionPath():
         return None
     setup.simplifySolution()
     path = setup.getSolutionPath()

@@ -492,11 +492,11 @@ class MoveTo(_Step):
         def valid(q: Array) -> bool:
             return in_box(q) and not (cell.sim.contacts_at(q, holding) - touching)
 
-        lo, hi, plan_s = lim.q_min_rad + margin, lim.q_max_rad - margin, cell.cfg.harvest.plan_time_s
-        path = plan_path(cell.q, goal, valid, lo, hi, plan_s)
+        lo, hi, budget = lim.q_min_rad + margin, lim.q_max_rad - margin, cell.cfg.harvest.plan_checks
+        path = plan_path(cell.q, goal, valid, lo, hi, budget)
         if path is None and touching:  # wedged against the scene: back out the way the gripper came in, then plan
             q_back = backed_off(cell, valid)
-            rest = None if q_back is None else plan_path(q_back, goal, valid, lo, hi, plan_s)
+            rest = None if q_back is None else plan_path(q_back, goal, valid, lo, hi, budget)
             path = None if q_back is None or rest is None else [q_back, *rest]
         if path is not None:
             self.legs = path
@@ -505,8 +505,8 @@ class MoveTo(_Step):
         elif hits := sorted(cell.sim.contacts_at(goal, holding) - touching):
             self.why = f"the pose itself touches the scene ({', '.join(hits)})"
         else:
-            self.why = (f"no collision-free joint path to it within {cell.cfg.harvest.plan_time_s:g} s of planning (the "
-                        "arm or the gripper would touch the tree, the bin or another apple)")
+            self.why = (f"no collision-free joint path to it within {budget} pose checks of planning (the arm or the "
+                        "gripper would touch the tree, the bin or another apple)")
 
     def update(self) -> BT:
         cell = self.cell
