@@ -453,8 +453,8 @@ class HarvestParams(_Validated):
     bin_xyz_m: tuple[float, float, float] = _p((0.0, -0.40, 0.32), Range(-10.0, 10.0),
                                                "camera position of the release pose, looking along the base's +x "
                                                "with the fruit in the hand z* ahead, over the bin, m")
-    grip_torque_n_m: float = _p(0.6, POSITIVE, "torque limit of each finger's actuator, N m (with the finger's "
-                                "70 mm lever to the fruit about 8.5 N of grip per finger)")
+    grip_torque_n_m: float = _p(0.6, POSITIVE, "torque limit of each finger's actuator, N m (the pads meet a "
+                                "centred fruit 51-57 mm from their hinges: about 11 N of grip per finger)")
     grasp_advance_m: float = _p(0.02, NON_NEGATIVE, "from the servo's goal the gripper moves this much further onto "
                                 "the fruit before it closes, so that the fingertips close behind its equator, m")
     grip_close_s: float = _p(0.4, POSITIVE, "time allowed to close the fingers on the fruit, s")
