@@ -477,7 +477,7 @@ class HarvestParams(_Validated):
     retries: int = _p(1, Range(0, 10), "a target lost during the servo is tried again this many times")
     plan_checks: int = _p(15000, Range(1, 10**8), "pose checks the planner may spend searching for a collision-free "
                           "joint path (RRT-Connect) when the straight one is blocked: a budget of work, not of time, so "
-                          "that a harvest plans alike on any machine (15000 take about 1 s on a 2-core AMD EPYC)")
+                          "that a harvest plans alike on any machine (15000 take about 1.3 s on a 2-core AMD EPYC)")
     bruise_force_n: float = _p(28.0, POSITIVE, "a contact force on a fruit above this counts as a bruise, N")
     fruit_radius_range_m: tuple[float, float] = _p((0.030, 0.055), POSITIVE, "the radii of the apples harvested, "
                                                    "smallest and largest, m: an apple seen in the scan is refused as out "

@@ -54,15 +54,18 @@ def _walled(q):
     return not (abs(q[0]) < 0.2 and q[1] > -0.8)
 
 
+BUDGET = FruitservoConfig().harvest.plan_checks  # the planner's default budget of pose checks
+
+
 def test_planner_takes_the_straight_path_when_it_is_clear():
-    path = plan_path(np.array([-0.5, -0.9]), np.array([0.5, -0.9]), _walled, np.full(2, -1.0), np.full(2, 1.0), 15000)
+    path = plan_path(np.array([-0.5, -0.9]), np.array([0.5, -0.9]), _walled, np.full(2, -1.0), np.full(2, 1.0), BUDGET)
     assert len(path) == 1 and np.allclose(path[0], [0.5, -0.9])
 
 
 def test_planner_goes_round_what_blocks_the_straight_path():
     start, goal = np.array([-0.5, 0.5]), np.array([0.5, 0.5])
     assert not segment_clear(start, goal, _walled)
-    path = plan_path(start, goal, _walled, np.full(2, -1.0), np.full(2, 1.0), 15000)
+    path = plan_path(start, goal, _walled, np.full(2, -1.0), np.full(2, 1.0), BUDGET)
     assert path is not None and np.allclose(path[-1], goal)
     points = [start, *path]
     assert all(segment_clear(a, b, _walled) for a, b in zip(points[:-1], points[1:]))
@@ -70,13 +73,13 @@ def test_planner_goes_round_what_blocks_the_straight_path():
 
 
 def test_planner_refuses_a_goal_inside_an_obstacle():
-    assert plan_path(np.array([-0.5, 0.5]), np.array([0.0, 0.5]), _walled, np.full(2, -1.0), np.full(2, 1.0), 15000) is None
+    assert plan_path(np.array([-0.5, 0.5]), np.array([0.0, 0.5]), _walled, np.full(2, -1.0), np.full(2, 1.0), BUDGET) is None
 
 
 def test_planner_stops_its_search_at_its_budget_of_pose_checks():
     """The search stops once it has spent its budget of pose checks (work, not time: the same plan on any
-    machine), within one extension of the tree (its segment's checks) past it; a budget too small for the way
-    round the wall finds nothing, the default one finds it."""
+    machine), overshooting by at most one step of the search (the checks along its new segments); a budget too
+    small for the way round the wall finds nothing, the default one finds it."""
     start, goal = np.array([-0.5, 0.5]), np.array([0.5, 0.5])
     checks = []
 
@@ -89,7 +92,7 @@ def test_planner_stops_its_search_at_its_budget_of_pose_checks():
     before = 1 + len(straight)  # the goal's check and the straight path's, up to its first blocked pose
     assert plan_path(start, goal, counted, np.full(2, -1.0), np.full(2, 1.0), 20) is None
     assert 20 <= len(checks) - before <= 20 + 100
-    assert plan_path(start, goal, _walled, np.full(2, -1.0), np.full(2, 1.0), 15000) is not None
+    assert plan_path(start, goal, _walled, np.full(2, -1.0), np.full(2, 1.0), BUDGET) is not None
 
 
 def test_a_move_wedged_against_the_scene_first_backs_out_along_the_optical_axis(jaka):

@@ -1,9 +1,9 @@
 """Collision-free joint paths for the harvest's free moves: the straight joint path when it is clear, else
 OMPL's RRT-Connect in joint space, its path shortened by OMPL's simplifier.
 
-The planner's budget is a number of pose checks, not a time: a time budget makes the harvest's outcome
-depend on the machine and its load (the same twenty trees gave 78 collisions on one run and 79 on the
-next, on one machine), a budget of work plans alike everywhere.
+The search's budget is a number of pose checks, not a time: a time budget makes the harvest's outcome
+depend on the machine and its load (``docs/harvest.md`` has the run that showed it); a budget of work plans
+alike everywhere.
 
 A path is a list of joint-space waypoints; the moves between them run along straight joint-space
 lines (phase-synchronized, ``control.reposition.plan_joint_move``), so the segments checked here are
