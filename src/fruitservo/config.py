@@ -159,6 +159,13 @@ class ControlParams(_Validated):
                                "one period late and inside its limits, and carries the camera on")
     settle_cycles: int = _p(2, Range(1, 100), "the depth must be within stop_tolerance_m this many cycles in a row "
                             "(one noisy laser reading must not end the approach)")
+    steady_wait_s: float = _p(1.5, NON_NEGATIVE, "a fruit that moves (more than steady_motion_m over steady_window_s) is "
+                              "waited for where the whole fruit still fits the image, this long at most: nearer, it "
+                              "overfills the image and its place is dead-reckoned as if it stood still, s (0 = no wait, "
+                              "the paper)")
+    steady_window_s: float = _p(0.6, Range(0.05, 10.0), "the fruit's places seen over this long tell whether it moves, s")
+    steady_motion_m: float = _p(0.0015, POSITIVE, "a fruit that moved less than this over steady_window_s (across the "
+                                "line of sight, its places smoothed by a quadratic in time) holds still, m")
     stop_sigmas: float = _p(1.0, NON_NEGATIVE, "the stop band about z_c* is at least this many standard deviations of "
                             "the filtered laser depth wide (a band under the sensor's own noise is met only by chance, "
                             "and the approach hunts for it), -")
@@ -545,10 +552,10 @@ def perception_default(name: str) -> Any:
 
 
 # The paper's method exactly: eq. 7 and the laser conversion with the fixed mean radius r_a, eq. 4's
-# gains to the end and the stop rule on depth alone. The defaults add the online radius estimate
-# and the converging lateral finish.
+# gains to the end and the stop rule on depth alone, no wait for a swinging fruit. The defaults add the
+# online radius estimate, the converging lateral finish and the wait.
 PAPER_METHOD = {"depth": {"radius_mode": "fixed", "process_sigma_m_s": 0.02},
-                "control": {"lateral_finish": "paper", "settle_cycles": 1, "stop_sigmas": 0.0},
+                "control": {"lateral_finish": "paper", "settle_cycles": 1, "stop_sigmas": 0.0, "steady_wait_s": 0.0},
                 "null_space": {"enabled": False}, "limits": {"reach_check": False}}
 
 

@@ -1,6 +1,7 @@
 """The MuJoCo engine: scene, sensors, kinematics and closed loop on rendered images."""
 
 import dataclasses
+import math
 
 import mujoco
 import numpy as np
@@ -132,6 +133,26 @@ def test_closed_loop_on_rendered_images_reaches_the_fruit(jaka, tmp_path):
     assert s.error_mm <= 2.0 and 2.2 <= s.motion_time_s <= 3.0
     for name in ("summary.json", "telemetry.csv", "config.toml", "camera.mp4", "fig07_path.png", "fig13_singular_value.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize("force_n", [(0.0, 0.2, 0.0), (0.15, -0.15, 0.0)])
+def test_the_servo_waits_for_a_pushed_fruit_to_hold_still_before_it_overfills_the_image(jaka, force_n):
+    """A push in the last stretch, where the fruit overfills the image and its place is dead-reckoned as if it
+    stood still: without the wait the camera arrives millimetres beside it, with the wait centred on it."""
+    from fruitservo.metrics import summarize
+    from fruitservo.runs import pick_trial
+
+    lateral, motion = {}, {}
+    for wait_s in (0.0, FruitservoConfig().control.steady_wait_s):
+        cfg = from_dict({"control": {"steady_wait_s": wait_s}})
+        scenario = dataclasses.replace(sim_scenario("paper-nonsingular", jaka, cfg),
+                                       pushes=(Push("apple0", 1.9, 0.8, force_n),))
+        s = summarize(pick_trial(jaka, cfg, scenario), cfg)
+        assert s.status == "reached"
+        lateral[wait_s], motion[wait_s] = math.hypot(s.error_x_mm, s.error_y_mm), s.motion_time_s
+    no_wait, wait = sorted(lateral)
+    assert lateral[no_wait] > 2.5 and lateral[wait] < 0.5, lateral
+    assert motion[wait] > motion[no_wait] + 0.3, motion  # it did wait
 
 
 def test_a_seeded_run_is_repeatable(jaka):

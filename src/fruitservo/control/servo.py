@@ -33,6 +33,7 @@ from fruitservo.control.stages import DepthPlan, Method, Stage, plan_depth_and_s
 from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
 from fruitservo.estimation.size import FruitSize, measure_size
+from fruitservo.estimation.steadiness import FruitSteadiness
 from fruitservo.geometry import Array, rot_about, transform_point
 from fruitservo.robot.arm import Arm
 from fruitservo.robot.reach import Reach, goal_pose, view_pose
@@ -150,6 +151,7 @@ class _Supervision:
     depth_ok_count: int = 0  # cycles in a row with the depth within tolerance of z*
     radius_wait: _Wait = field(default_factory=_Wait)  # the approach waiting for the radius to be measured
     outline_wait: _Wait = field(default_factory=_Wait)  # fast: and for the laser's spot to reach the fruit
+    steady_wait: _Wait = field(default_factory=_Wait)  # and for a swinging fruit to hold still
     lateral_stall_count: int = 0
     dropped_in_row: int = 0  # inputs refused in a row (stamps, joint vectors)
     moving_count: int = 0  # cycles the depth met the stop rule with the camera still moving
@@ -186,6 +188,7 @@ class Servo:
         self._laser = LaserDepthFilter(d.laser_sigma_m, d.process_sigma_m_s, d.gate_sigmas)
         self._size = FruitSize(d.fruit_radius_m, d.radius_prior_sigma_m, d.radius_gate_sigmas)
         self._poses: deque[tuple[float, Array]] = deque(maxlen=POSE_HISTORY)
+        self._steadiness = FruitSteadiness(self.cfg.control.steady_window_s)
         self._memory = _ErrorMemory()
         self._sup = _Supervision()
         self._limiter.reset()
@@ -409,6 +412,7 @@ class Servo:
         self._R_start = T_base_cam[:3, :3].copy()
         self._sup.t_last_seen_s = t_s
         self._memory = _ErrorMemory()
+        self._steadiness.reset()
 
     def _fruit_base(self, seen: ObservationCheck, T_base_cam: Array, radius_m: float) -> Array:
         """Where a sighting puts a fruit of ``radius_m`` (eq. 7 for its depth), in the base frame, m."""
@@ -599,6 +603,11 @@ class Servo:
             self._sup.last_e_px = e
             self._fruit_base_m = _seen_in_base(T_base_cam, du, dv, plan.z_m + lead, cam.f_px)
             self._seen_from_m = T_base_cam[:3, 3].copy()
+            if z_filtered is not None and self._size_known():  # the place to within the laser's noise: no drift of
+                t_image = t_s if math.isnan(obs.t_s) else obs.t_s  # the depth estimate along the line of sight
+                z_image = plan.z_m + lead + self._advance_since(obs.t_s, T_base_cam)
+                self._steadiness.add(t_image, _seen_in_base(self._pose_at(t_image, T_base_cam), du, dv, z_image,
+                                                            cam.f_px))
         record = dict(
             stage=plan.stage, du_px=du, dv_px=dv, e_px=e, r_px=r_px, z_radius_m=z_radius,
             z_laser_raw_m=z_laser_raw, z_laser_m=NAN if z_filtered is None else z_filtered,
@@ -732,6 +741,28 @@ class Servo:
         z_hold = large * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
         return z_hold if self._sup.radius_wait.holds(z_m, z_hold, t_s, dep.radius_hold_s) else None
 
+    def _steady_depth(self, z_m: float, t_s: float, R_base_cam: Array) -> float | None:
+        """Where the approach waits for a fruit that moves to hold still (None: no wait): as close as the camera can
+        come while the whole fruit (of the radius in use) fits the image, where its place is still seen; nearer, it
+        overfills the image and the last stretch dead-reckons its place as if it stood still. A fruit moves while it
+        moved more than ``control.steady_motion_m`` across the line of sight over ``control.steady_window_s``
+        (``FruitSteadiness``, from the places the laser's depth put, the fruit's size known); that is asked only
+        within HOLD_BAND_M of the depth (``fast``: and the profile's stopping distance), where the wait can change
+        the approach. The wait lasts ``control.steady_wait_s`` at most from when the camera first comes within
+        HOLD_BAND_M of that depth (a fruit in a steady wind never holds still)."""
+        ctl, cam, fast = self.cfg.control, self.cfg.camera, self.cfg.fast
+        if ctl.steady_wait_s <= 0.0:
+            return None
+        fits_px = 0.5 * min(cam.width_px, cam.height_px) - HOLD_EDGE_PX
+        z_fit = self.fruit_radius_m * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
+        ahead_m = HOLD_BAND_M + (stopping_distance(self._profile.v_m_s, fast.accel_m_s2, fast.jerk_m_s3)
+                                 if self.method is Method.FAST else 0.0)
+        if z_m > z_fit + ahead_m:  # too far off for the wait to change the approach yet: not asked
+            return None
+        if self._steadiness.motion_m(t_s, R_base_cam[:, 2]) <= ctl.steady_motion_m:
+            return None
+        return z_fit if self._sup.steady_wait.holds(z_m, z_fit, t_s, ctl.steady_wait_s) else None
+
     def _outline_depth(self, du: float, dv: float, r_px: float, z_m: float, t_s: float) -> float:
         """``fast``: while the laser's spot cannot be on the fruit (e > delta_n), the nearest depth at which the whole
         fruit stays in the image (0: no wait); nearer, it would overfill the image with no laser depth to go on. The
@@ -790,9 +821,11 @@ class Servo:
                         q: Array, t_s: float) -> float:
         """v_z of the cycle: eq. 8's (the plan's), or with ``fast`` the time-optimal profile's (kept where the
         fruit's centre stays in view, and its whole outline while the laser cannot be on it), either way held at
-        the depth where the radius can still be measured (``_hold_depth``)."""
+        the depth where the radius can still be measured (``_hold_depth``) and where a fruit that moves is still
+        seen whole (``_steady_depth``)."""
         ctl, cam = self.cfg.control, self.cfg.camera
-        hold = self._hold_depth(plan.z_m, t_s)
+        holds = [z for z in (self._hold_depth(plan.z_m, t_s), self._steady_depth(plan.z_m, t_s, R)) if z is not None]
+        hold = max(holds) if holds else None
         if self.method is Method.FAST:
             if plan.laser_missing and plan.stage is Stage.APPROACH:
                 return self._profile.brake(self._dt_s)
@@ -846,10 +879,16 @@ class Servo:
         """How far the camera has moved along its optical axis since ``t_image_s``, m (0 if not known)."""
         if math.isnan(t_image_s):
             return 0.0
+        T = self._pose_at(t_image_s, T_base_cam)
+        return float((T_base_cam[:3, :3].T @ (T_base_cam[:3, 3] - T[:3, 3]))[2])
+
+    def _pose_at(self, t_image_s: float, T_base_cam: Array) -> Array:
+        """The camera's pose when the image of ``t_image_s`` was taken: the last one kept at or before it, else
+        ``T_base_cam`` (the pose now)."""
         for t, T in reversed(self._poses):
             if t <= t_image_s + 1e-9:
-                return float((T_base_cam[:3, :3].T @ (T_base_cam[:3, 3] - T[:3, 3]))[2])
-        return 0.0
+                return T
+        return T_base_cam
 
     def _fold_in_laser(
         self, range_m: object, du: float, dv: float, e: float, z_radius: float, t_s: float, q: Array, T_base_cam: Array
