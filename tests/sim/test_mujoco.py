@@ -193,17 +193,37 @@ def test_after_a_move_to_a_viewing_pose_the_fruit_is_found_again(jaka):
         assert abs(t.du_px - f * p[0] / p[2]) < 5.0 and abs(t.dv_px - f * p[1] / p[2]) < 5.0
 
 
-def test_a_laser_range_off_the_arms_own_link_is_refused(jaka):
+@pytest.fixture(scope="module")
+def arm_in_view(jaka, cfg):
+    """A wide pick whose camera looks at the fruit past the arm's own upper arm."""
+    from fruitservo.runs import pick_trial
+
+    return pick_trial(jaka, cfg, sim_scenario("wide", jaka, cfg, 2218153353, randomize=True))
+
+
+def test_a_laser_range_off_the_arms_own_link_is_refused(arm_in_view, cfg):
     """At this pick's viewing pose the camera sees the fruit 0.39 m ahead past the upper arm, and the laser's beam
     meets the upper arm 60 mm out: taken as the fruit's range, it ended the pick `reached` 0.33 m from the fruit.
     The arm model tells the servo what the beam met."""
     from fruitservo.control.servo import Status
     from fruitservo.estimation.kalman import Refusal
-    from fruitservo.runs import pick_trial
 
-    cfg = FruitservoConfig()
-    record = pick_trial(jaka, cfg, sim_scenario("wide", jaka, cfg, 2218153353, randomize=True))
+    record = arm_in_view
     assert any(t.laser_refusal is Refusal.ON_ARM for t in record.telemetry)
     final = record.telemetry[-1]
     error_m = float(np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, cfg.control.z_star_m]))
     assert final.status is not Status.REACHED or error_m < 0.003, (final.status, error_m)
+
+
+def test_a_fit_the_arms_own_link_cuts_is_not_taken_for_the_fruit(arm_in_view, cfg):
+    """Later in the same pick the upper arm comes across the fruit: the cycle it cuts the outline, the circle fitted
+    to what is left was 17 px off and a fifth too small (its depth 75 mm too far), and the fruit's place
+    dead-reckoned from it while the link hid the fruit sent the camera away. The fit is refused; the place is the
+    last good one, and the dead-reckoned image error stays on the truth."""
+    hidden = [(t, p) for t, p in zip(arm_in_view.telemetry, arm_in_view.fruit_cam_m)
+              if t.detail.startswith("hidden by the arm's own links")]
+    assert len(hidden) >= 5
+    f = cfg.camera.f_px
+    for t, p in hidden[:5]:
+        assert abs(t.du_px - f * p[0] / p[2]) < 2.0 and abs(t.dv_px - f * p[1] / p[2]) < 2.0, (t.t_s, t.du_px, t.dv_px)
+        assert abs(t.z_m - p[2]) < 0.01

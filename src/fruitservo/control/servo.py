@@ -281,7 +281,7 @@ class Servo:
             self._end_move(t_s, T_base_cam)
         cam = self.cfg.camera
         seen = None if observation is None else check_observation(observation, cam.width_px, cam.height_px, cam.f_px)
-        if seen is None or not seen.ok:
+        if seen is None or not seen.ok or self._cut_by_arm(seen, t_s, q, T_base_cam):
             if self._fills_image(t_s):
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
             if self._hidden_by_arm(t_s, q, T_base_cam):
@@ -549,6 +549,14 @@ class Servo:
             if float(T_base_cam[:3, 2] @ (place - camera)) > size and self.arm.hides(q, camera, place, size):
                 return True  # ahead of the lens, and behind a link
         return False
+
+    def _cut_by_arm(self, seen: ObservationCheck, t_s: float, q: Array, T_base_cam: Array) -> bool:
+        """A poor fit (quality under ``depth.radius_min_quality``) while, by the arm model, one of the arm's links
+        stands between the camera and the fruit's last-seen place (``_hidden_by_arm``): the link cuts the outline,
+        and the circle fitted to what is left of it is off in place and size (on rendered images 17 px and 20 %
+        the cycle a link came across, the depth from its radius 75 mm too far). The fruit is dead-reckoned from
+        where it was last seen instead, as when the link hides it whole."""
+        return seen.quality < self.cfg.depth.radius_min_quality and self._hidden_by_arm(t_s, q, T_base_cam)
 
     def _beam_on_arm(self, q: Array, T_base_cam: Array, range_m: float) -> bool:
         """Whether, by the arm model, the laser's beam meets one of the arm's own links within ``range_m`` (and
