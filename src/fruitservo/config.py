@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+from fruitservo.estimation.steadiness import MIN_PLACES as STEADY_MIN_PLACES
+
 METHODS = ("continuous", "discontinuous", "traditional", "fast")
 RADIUS_MODES = ("estimate", "fixed")
 LATERAL_FINISHES = ("converge", "paper")
@@ -177,6 +179,11 @@ class ControlParams(_Validated):
             raise ConfigError("control.delta_m_px", self.delta_m_px, f"smaller than delta_n_px = {self.delta_n_px}")
         if self.lateral_finish not in LATERAL_FINISHES:
             raise ConfigError("control.lateral_finish", self.lateral_finish, " or ".join(LATERAL_FINISHES))
+        if self.steady_wait_s > 0.0 and self.steady_window_s < (STEADY_MIN_PLACES - 1) * self.period_s:
+            raise ConfigError("control.steady_window_s", self.steady_window_s,
+                              f"at least {STEADY_MIN_PLACES - 1} periods, {(STEADY_MIN_PLACES - 1) * self.period_s:g} s "
+                              f"(the fruit's motion is fitted through {STEADY_MIN_PLACES} places or more), with "
+                              "steady_wait_s > 0")
         if self.finish_gain_max_s * self.period_s > 0.5:
             raise ConfigError("control.finish_gain_max_s", self.finish_gain_max_s,
                               f"at most 0.5 / period_s = {0.5 / self.period_s:g} 1/s (with one period of delay a "

@@ -58,6 +58,7 @@ def test_overrides_from_a_pipe_are_read_once_and_kept():
         ({"control": {"stall_cycles": 2.5}}, "control.stall_cycles", 2.5, "an integer"),
         ({"control": {"z_star_m": float("nan")}}, "control.z_star_m", float("nan"), "finite"),
         ({"optics": {}}, "optics", {}, "a section among"),
+        ({"control": {"steady_window_s": 0.1}}, "control.steady_window_s", 0.1, "at least 5 periods, 0.2 s"),
     ],
 )
 def test_bad_values_are_refused_with_key_value_and_range(data, key, value, allowed):
