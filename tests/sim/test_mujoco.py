@@ -217,9 +217,9 @@ def test_a_laser_range_off_the_arms_own_link_is_refused(arm_in_view, cfg):
 
 def test_a_fit_the_arms_own_link_cuts_is_not_taken_for_the_fruit(arm_in_view, cfg):
     """Later in the same pick the upper arm comes across the fruit: the cycle it cuts the outline, the circle fitted
-    to what is left was 17 px off and a fifth too small (its depth 75 mm too far), and the fruit's place
-    dead-reckoned from it while the link hid the fruit sent the camera away. The fit is refused; the place is the
-    last good one, and the dead-reckoned image error stays on the truth."""
+    to what is left was 18 px off in u and 9 in v and a fifth too small (its depth 385 mm against 299), and the
+    fruit's place dead-reckoned from it while the link hid the fruit sent the camera away. The fit is refused; the
+    place is the last good one, and the dead-reckoned image error stays on the truth."""
     hidden = [(t, p) for t, p in zip(arm_in_view.telemetry, arm_in_view.fruit_cam_m)
               if t.detail.startswith("hidden by the arm's own links")]
     assert len(hidden) >= 5

@@ -281,10 +281,11 @@ class Servo:
             self._end_move(t_s, T_base_cam)
         cam = self.cfg.camera
         seen = None if observation is None else check_observation(observation, cam.width_px, cam.height_px, cam.f_px)
-        if seen is None or not seen.ok or self._cut_by_arm(seen, t_s, q, T_base_cam):
+        cut = seen is not None and seen.ok and self._cut_by_arm(seen, t_s, q, T_base_cam)
+        if seen is None or not seen.ok or cut:
             if self._fills_image(t_s):
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J)
-            if self._hidden_by_arm(t_s, q, T_base_cam):
+            if cut or self._hidden_by_arm(t_s, q, T_base_cam):
                 return self._servo(None, laser_range_m, t_s, q, T_base_cam, J, hidden=True)
             return self._not_seen(t_s, "target not seen" if seen is None else seen.reason)
         if self._reach is None and self.cfg.limits.reach_check:
@@ -553,9 +554,9 @@ class Servo:
     def _cut_by_arm(self, seen: ObservationCheck, t_s: float, q: Array, T_base_cam: Array) -> bool:
         """A poor fit (quality under ``depth.radius_min_quality``) while, by the arm model, one of the arm's links
         stands between the camera and the fruit's last-seen place (``_hidden_by_arm``): the link cuts the outline,
-        and the circle fitted to what is left of it is off in place and size (on rendered images 17 px and 20 %
-        the cycle a link came across, the depth from its radius 75 mm too far). The fruit is dead-reckoned from
-        where it was last seen instead, as when the link hides it whole."""
+        and the circle fitted to what is left of it is off in place and size (on rendered images 18 px in u and 9 in
+        v, a fifth too small, the cycle a link came across: the depth from its radius 385 mm against the true 299).
+        The fruit is dead-reckoned from where it was last seen instead, as when the link hides it whole."""
         return seen.quality < self.cfg.depth.radius_min_quality and self._hidden_by_arm(t_s, q, T_base_cam)
 
     def _beam_on_arm(self, q: Array, T_base_cam: Array, range_m: float) -> bool:
@@ -735,18 +736,24 @@ class Servo:
             best = min(best, (speed, scale))
         return qd if speed <= best[0] else self._limiter.retake(best[1] * qd_wanted, dt)
 
+    def _whole_fruit_depth(self, radius_m: float) -> float:
+        """The nearest depth at which a fruit of ``radius_m`` straight ahead still fits the image whole, HOLD_EDGE_PX
+        inside its short side: its outline's cone, r = f R / sqrt(Z^2 - R^2), meets that r at
+        Z = R sqrt(1 + (f / r)^2), m."""
+        cam = self.cfg.camera
+        fits_px = 0.5 * min(cam.width_px, cam.height_px) - HOLD_EDGE_PX
+        return radius_m * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
+
     def _hold_depth(self, z_m: float, t_s: float) -> float | None:
         """Where the approach waits while the radius is still unmeasured (None: no wait): as close as the
         camera can come while the whole fruit (of a large prior radius, r_a + 2 sigma) fits the image;
         closer, the outline is cut and the radius cannot be measured before the end (a camera that
         starts closer, after a joint move, backs off to it). After ``radius_hold_s`` within
         HOLD_BAND_M of it, or with a fixed radius, there is no wait."""
-        cam, dep = self.cfg.camera, self.cfg.depth
+        dep = self.cfg.depth
         if dep.radius_mode != "estimate" or self._size.samples > 0:
             return None
-        large = dep.fruit_radius_m + 2.0 * dep.radius_prior_sigma_m
-        fits_px = 0.5 * min(cam.width_px, cam.height_px) - HOLD_EDGE_PX
-        z_hold = large * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
+        z_hold = self._whole_fruit_depth(dep.fruit_radius_m + 2.0 * dep.radius_prior_sigma_m)
         return z_hold if self._sup.radius_wait.holds(z_m, z_hold, t_s, dep.radius_hold_s) else None
 
     def _steady_depth(self, z_m: float, t_s: float, R_base_cam: Array) -> float | None:
@@ -758,11 +765,10 @@ class Servo:
         within HOLD_BAND_M of the depth (``fast``: and the profile's stopping distance), where the wait can change
         the approach. The wait lasts ``control.steady_wait_s`` at most from when the camera first comes within
         HOLD_BAND_M of that depth (a fruit in a steady wind never holds still)."""
-        ctl, cam, fast = self.cfg.control, self.cfg.camera, self.cfg.fast
+        ctl, fast = self.cfg.control, self.cfg.fast
         if ctl.steady_wait_s <= 0.0:
             return None
-        fits_px = 0.5 * min(cam.width_px, cam.height_px) - HOLD_EDGE_PX
-        z_fit = self.fruit_radius_m * math.sqrt(1.0 + (cam.f_px / fits_px) ** 2)
+        z_fit = self._whole_fruit_depth(self.fruit_radius_m)
         ahead_m = HOLD_BAND_M + (stopping_distance(self._profile.v_m_s, fast.accel_m_s2, fast.jerk_m_s3)
                                  if self.method is Method.FAST else 0.0)
         if z_m > z_fit + ahead_m:  # too far off for the wait to change the approach yet: not asked
