@@ -236,9 +236,31 @@ def test_fast_keeps_the_whole_fruit_in_view_until_the_laser_can_reach_it(jaka):
     assert all(abs(t.du_px) + t.r_px <= half_w and abs(t.dv_px) + t.r_px <= half_h for t in off_laser)
 
 
-SINGULAR_PATH_SEEDS = (465537921, 180735306, 1286494196)  # wide picks (trials 106, 158 and 747 of seed 0) whose
+def test_the_lateral_error_closes_by_the_time_the_approach_comes_to_where_it_would_wait_for_it(jaka):
+    """While the laser cannot be on the fruit the approach heads for the outline depth, not z*, and the converging
+    finish closes the lateral error by the time the camera gets there: on the wide picks of seeds 0-19 that start
+    150 px or more off-centre (eleven), the camera spends less than 1.2 s in all within 10 mm of that depth with
+    e > delta_n, waiting (0.52 s, two picks waiting). Closing it towards z* instead, as the paper's methods do, left
+    3.44 s of such waiting on the same picks (six of them waited, one for 1.96 s)."""
+    cam, ctl = FAST.camera, FAST.control
+    far, waiting = 0, 0
+    for seed in range(20):
+        scenario = point_scenario("wide", jaka, FAST, seed, randomize=True)
+        record = run_trial(scenario.point_sim(jaka, FAST), Servo(jaka, FAST))
+        seen = [t for t in record.telemetry if np.isfinite(t.e_px) and np.isfinite(t.r_px)]
+        if not seen or seen[0].e_px < 150.0:
+            continue
+        far += 1
+        waiting += sum(t.e_px > ctl.delta_n_px and t.z_m <= 0.01 + view_keeping_depth(
+            t.du_px, t.dv_px, t.z_m, cam.width_px / 2, cam.height_px / 2, 10.0, t.r_px) for t in seen)
+    assert far >= 10
+    assert waiting * ctl.period_s < 1.2
+
+
+SINGULAR_PATH_SEEDS = (465537921, 180735306, 2629773747)  # wide picks (trials 106, 158 and 140 of seed 0) whose
 # straight approach runs towards a near-singular goal: at full speed joint 4 needed up to 155 rad/s^2 to follow the path
-# (the limit is 6), the lateral motion went the wrong way, the fruit left the image and the pick was lost
+# (the limit is 6), the lateral motion went the wrong way, the fruit left the image and the pick was lost (trial 747 was
+# the third until the lateral finish closed towards the outline depth; it is now reached without the limit as well)
 
 
 @pytest.mark.parametrize("seed", SINGULAR_PATH_SEEDS)

@@ -62,17 +62,18 @@ def approach_speed(z_m: float, z_star_m: float, gain_mm_s: float) -> float:
     return gain_mm_s * math.log(dz_mm + 1.0) / 1000.0
 
 
-def finishing_gain(v_z_m_s: float, z_m: float, z_star_m: float, gain_max_s: float) -> float:
-    """Lateral gain that closes the image error as fast, relatively, as the depth error closes, 1/s.
+def finishing_gain(v_z_m_s: float, z_m: float, z_to_m: float, gain_max_s: float) -> float:
+    """Lateral gain that closes the image error as fast, relatively, as the depth error to ``z_to_m`` closes, 1/s.
 
-    g = v_z / (z - z*), capped at ``gain_max_s``; once the depth is at z*, the cap. Used as
+    g = v_z / (z - z_to), capped at ``gain_max_s``; once the depth is at z_to, the cap. Used as
     max(K_p, g) on the du, dv rows of eq. 4 (our addition): with the paper's gains alone the
     lateral error decays at K_p ~ 0.8 /s while the log law (eq. 8) closes the last millimetres of
     depth at ~a /mm, so about 1 mm of lateral error is left when z reaches z*. With g the two
     errors shrink in proportion and reach zero together; far from the fruit g < K_p and eq. 4 is
-    unchanged.
+    unchanged. z_to is z*, or with ``fast`` the depth its approach heads for (a depth where it must
+    wait for the lateral error, the fruit's outline to be kept whole while the laser cannot be on it).
     """
-    dz = z_m - z_star_m
+    dz = z_m - z_to_m
     if not dz > 0.0:
         return gain_max_s
     return min(gain_max_s, max(0.0, v_z_m_s) / dz)

@@ -640,14 +640,14 @@ class Servo:
             return self._brake(t_s, Status.REACHED, arrival, record)
 
         damped = self._damped(J)  # one SVD for every solve of this cycle
-        v_z = self._approach_speed(plan, du, dv, r_px, damped, R_base_cam, q, t_s)
+        v_z, heading_m = self._approach_speed(plan, du, dv, r_px, damped, R_base_cam, q, t_s)
         if hidden:  # on the dead-reckoned depth no faster than eq. 8, whose speed falls with the depth (fast's profile
             v_z = min(v_z, plan.v_z_m_s)  # would carry the camera on at full speed)
         error = np.array([-du, -dv])
         rate = self._error_rate(error, t_s)
         kp = ctl.kp
         if ctl.lateral_finish == "converge":
-            g = finishing_gain(v_z, plan.z_m, ctl.z_star_m, ctl.finish_gain_max_s)
+            g = finishing_gain(v_z, plan.z_m, heading_m, ctl.finish_gain_max_s)
             kp = (max(kp[0], g), max(kp[1], g), kp[2])
         v_cam = pd_camera_velocity(error, rate, plan.z_m, v_z, cam.f_px, kp, ctl.kd, du, dv)
         detail = ("" if obs is not None else "hidden by the arm's own links: dead-reckoned place" if hidden
@@ -832,30 +832,33 @@ class Servo:
         return max(mean, there)
 
     def _approach_speed(self, plan: DepthPlan, du: float, dv: float, r_px: float, damped: DampedJacobian, R: Array,
-                        q: Array, t_s: float) -> float:
-        """v_z of the cycle: eq. 8's (the plan's), or with ``fast`` the time-optimal profile's (kept where the
-        fruit's centre stays in view, and its whole outline while the laser cannot be on it), either way held at
-        the depth where the radius can still be measured (``_hold_depth``) and where a fruit that moves is still
-        seen whole (``_steady_depth``)."""
+                        q: Array, t_s: float) -> tuple[float, float]:
+        """v_z of the cycle and the depth the approach is heading for, m: eq. 8's speed towards z* (the plan's), or
+        with ``fast`` the time-optimal profile's towards the nearest depth where the fruit's centre stays in view,
+        and its whole outline while the laser cannot be on it; either way held at the depth where the radius can
+        still be measured (``_hold_depth``) and where a fruit that moves is still seen whole (``_steady_depth``).
+        The converging finish closes the lateral error by the time the camera gets there (``finishing_gain``):
+        heading for z* while the outline must stay whole, the error would still be over delta_n where the
+        approach has to wait for it."""
         ctl, cam = self.cfg.control, self.cfg.camera
         holds = [z for z in (self._hold_depth(plan.z_m, t_s), self._steady_depth(plan.z_m, t_s, R)) if z is not None]
         hold = max(holds) if holds else None
         if self.method is Method.FAST:
             if plan.laser_missing and plan.stage is Stage.APPROACH:
-                return self._profile.brake(self._dt_s)
+                return self._profile.brake(self._dt_s), ctl.z_star_m
             view = max(view_keeping_depth(du, dv, plan.z_m, cam.width_px / 2, cam.height_px / 2, VIEW_MARGIN_PX),
                        self._outline_depth(du, dv, r_px, plan.z_m, t_s))
             target = max(ctl.z_star_m if hold is None else hold, view)
             final = target == ctl.z_star_m
             return self._profile.speed(plan.z_m - target, self._dt_s, final,
                                        self._approach_share(damped, R, q, plan.z_m - ctl.z_star_m),
-                                       self._stop_band_m(t_s) if final else None)
+                                       self._stop_band_m(t_s) if final else None), target
         v_z = plan.v_z_m_s
         if hold is not None and plan.z_m <= hold + HOLD_BAND_M:
             v_z = min(v_z, HOLD_GAIN_S * (plan.z_m - hold))
         if ctl.lateral_finish == "converge" and plan.stage is Stage.APPROACH and not plan.laser_missing:
             v_z += retreat_speed(plan.z_m, ctl.z_star_m, ctl.approach_gain)
-        return v_z
+        return v_z, ctl.z_star_m
 
     def _measure_size(self, obs: ObservationCheck, du: float, dv: float, laser_range_m: object, T_base_cam: Array) -> None:
         """One radius measurement from the image radius and the laser, when both see the whole fruit:
