@@ -115,7 +115,8 @@ def cmd_harvest(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/harvest-{args.scenario}-seed{args.seed}")
     seeds = list(range(args.seed, args.seed + args.trees))
     folders = [out if args.trees == 1 else out / f"tree-seed{s}" for s in seeds]
-    jobs = [(args.arm, overrides, args.method, s, str(f), args.video) for s, f in zip(seeds, folders)]
+    method = _method(args.method, overrides, "fast")
+    jobs = [(args.arm, overrides, method, s, str(f), args.video) for s, f in zip(seeds, folders)]
     if args.workers > 1 and len(jobs) > 1:
         # one process per tree: its planner's random numbers are its own, so a tree repeats whatever ran before it
         with ProcessPoolExecutor(args.workers, max_tasks_per_child=1) as pool:
@@ -171,6 +172,12 @@ def _overrides(path: str | None) -> dict:
     return {} if path is None else read_overrides(path)  # bad values refused before any trial runs
 
 
+def _method(given: str | None, overrides: dict, default: str) -> str:
+    """The servo's method: ``--method``, else the config file's ``control.method``, else the command's default (a
+    default that replaced the file's choice would run another method than the file asks for, silently)."""
+    return given or overrides.get("control", {}).get("method") or default
+
+
 def cmd_faults(args: argparse.Namespace) -> int:
     """The fault table: seeded picks with one fault each, through the pick loop and the safety layer."""
     from fruitservo.experiments.faults import FAULTS, passed, run_fault_table, summarize_faults, write_table
@@ -203,7 +210,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     overrides = _overrides(args.config)
     if args.detector:
         overrides.setdefault("perception", {})["detector"] = args.detector
-    method = args.method or ("fast" if args.scenario == TREE else "continuous")
+    method = _method(args.method, overrides, "fast" if args.scenario == TREE else "continuous")
     spec = CampaignSpec(args.scenario, method, args.trials, args.seed, args.engine, overrides, args.arm)
     out = Path(args.out or f"runs/campaign-{args.scenario}-{method}-{args.engine}-seed{args.seed}")
     result = run_campaign(spec, out, args.workers, args.scheduler)
@@ -535,7 +542,8 @@ def build_parser() -> argparse.ArgumentParser:
     harvest.add_argument("--seed", type=int, default=0, help="the (first) tree's seed")
     harvest.add_argument("--trees", type=int, default=1, help="this many trees, seeds SEED, SEED+1, ...")
     harvest.add_argument("--workers", type=int, default=1, help="worker processes (one tree each at a time)")
-    harvest.add_argument("--method", choices=METHODS, help="the servo's method (default fast)")
+    harvest.add_argument("--method", choices=METHODS, help="the servo's method (default: the config file's "
+                         "control.method, else fast)")
     harvest.add_argument("--config", help="TOML file overriding the defaults")
     harvest.add_argument("--arm", default=DEFAULT_ARM, help="jaka_zu3 (default) or a URDF path")
     harvest.add_argument("--out", help="run folder (default runs/harvest-tree-seedN; one per tree below it for --trees)")
@@ -545,7 +553,8 @@ def build_parser() -> argparse.ArgumentParser:
     campaign = sub.add_parser("campaign", help="many seeded trials, local processes or a Dask cluster")
     campaign.add_argument("--scenario", default="paper-nonsingular", choices=(*SCENARIOS, TREE),
                           help="a pick scenario, or tree: each trial harvests a whole seeded tree (--engine mujoco)")
-    campaign.add_argument("--method", choices=METHODS, help="the servo's method (default continuous; fast for tree)")
+    campaign.add_argument("--method", choices=METHODS, help="the servo's method (default: the config file's "
+                          "control.method, else continuous; fast for tree)")
     campaign.add_argument("--trials", type=int, default=100)
     campaign.add_argument("--seed", type=int, default=0)
     campaign.add_argument("--engine", choices=("point", "mujoco"), default="point")

@@ -66,6 +66,19 @@ def test_campaign_of_a_scenario_the_engine_cannot_run_is_refused_before_writing(
     assert not out.exists()
 
 
+def test_a_campaigns_method_is_its_config_files_unless_the_command_line_names_one(tmp_path, capsys):
+    """``--config`` with ``control.method``: the campaign runs that method (the command's default used to replace
+    it silently); ``--method`` still wins."""
+    config = tmp_path / "fast.toml"
+    config.write_text('[control]\nmethod = "fast"\n')
+    for extra, method in (([], "fast"), (["--method", "traditional"], "traditional")):
+        out = tmp_path / f"c-{method}"
+        assert main(["campaign", "--scenario", "paper-nonsingular", "--trials", "1", "--config", str(config),
+                     "--out", str(out), *extra]) == 0
+        assert json.loads((out / "campaign.json").read_text())["method"] == method
+        assert f"with {method} on the point engine" in capsys.readouterr().out
+
+
 def test_train_detector_export_only_needs_no_dataset(tmp_path, capsys):
     assert main(["train-detector", "--export-only", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
