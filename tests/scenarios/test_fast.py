@@ -240,7 +240,7 @@ def test_the_lateral_error_closes_by_the_time_the_approach_comes_to_where_it_wou
     """While the laser cannot be on the fruit the approach heads for the outline depth, not z*, and the converging
     finish closes the lateral error by the time the camera gets there: on the wide picks of seeds 0-19 that start
     150 px or more off-centre (eleven), the camera spends less than 1.2 s in all within 10 mm of that depth with
-    e > delta_n, waiting (0.52 s, two picks waiting). Closing it towards z* instead, as the paper's methods do, left
+    e > delta_n, waiting (0.52 s, two picks waiting). Closing it towards z* instead, as the other methods do, left
     3.44 s of such waiting on the same picks (six of them waited, one for 1.96 s)."""
     cam, ctl = FAST.camera, FAST.control
     far, waiting = 0, 0
@@ -251,7 +251,7 @@ def test_the_lateral_error_closes_by_the_time_the_approach_comes_to_where_it_wou
         if not seen or seen[0].e_px < 150.0:
             continue
         far += 1
-        waiting += sum(t.e_px > ctl.delta_n_px and t.z_m <= 0.01 + view_keeping_depth(
+        waiting += sum(t.e_px > ctl.delta_n_px and t.z_m <= 0.01 + view_keeping_depth(  # the outline 10 px inside
             t.du_px, t.dv_px, t.z_m, cam.width_px / 2, cam.height_px / 2, 10.0, t.r_px) for t in seen)
     assert far >= 10
     assert waiting * ctl.period_s < 1.2

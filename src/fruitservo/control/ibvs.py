@@ -70,8 +70,8 @@ def finishing_gain(v_z_m_s: float, z_m: float, z_to_m: float, gain_max_s: float)
     lateral error decays at K_p ~ 0.8 /s while the log law (eq. 8) closes the last millimetres of
     depth at ~a /mm, so about 1 mm of lateral error is left when z reaches z*. With g the two
     errors shrink in proportion and reach zero together; far from the fruit g < K_p and eq. 4 is
-    unchanged. z_to is z*, or with ``fast`` the depth its approach heads for (a depth where it must
-    wait for the lateral error, the fruit's outline to be kept whole while the laser cannot be on it).
+    unchanged. z_to is z*, or with ``fast`` the depth its profile heads for (z*, or a depth where it
+    waits: the whole outline kept while the laser cannot be on the fruit, the radius hold, ...).
     """
     dz = z_m - z_to_m
     if not dz > 0.0:
