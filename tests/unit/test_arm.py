@@ -159,5 +159,38 @@ def test_the_arm_own_links_block_a_sight_line_through_them(jaka, self_occluded_q
     assert jaka.sight_blocked(np.deg2rad(PAPER_START_Q_DEG), *_cam_to_base(jaka, np.deg2rad(PAPER_START_Q_DEG), [0, 0, 0.3])) is None
 
 
+def test_the_bounding_sphere_check_never_skips_a_link_the_sight_line_crosses(jaka):
+    """Over seeded random poses and segments (many of them through the arm), ``sight_blocked`` names the first
+    link that an exact collision test of the segment against every link finds, and None where none does: the
+    cheap bounding-sphere check in front of the exact one only ever leaves out links the segment misses."""
+    import coal
+    import pinocchio as pin
+
+    rng = np.random.default_rng(7)
+    lo, hi = jaka.limits.q_min_rad, jaka.limits.q_max_rad
+    geometry, data = jaka._geometry, jaka._geometry_data
+    hits = 0
+    for _ in range(1500):
+        q = rng.uniform(lo, hi)
+        pin.updateGeometryPlacements(jaka._model, jaka._data, geometry, data, q)
+        a = rng.uniform([-0.5, -0.5, -0.1], [0.5, 0.5, 0.8])
+        near = data.oMg[int(rng.integers(geometry.ngeoms))].translation + rng.normal(size=3) * rng.uniform(0.0, 0.1)
+        b = a + (near - a) * rng.uniform(0.3, 1.5)  # towards a link, passing it by up to some link widths
+        found = jaka.sight_blocked(q, a, b)
+        length = float(np.linalg.norm(b - a))
+        z = (b - a) / length
+        x = np.cross(z, np.eye(3)[int(np.argmin(np.abs(z)))])
+        x /= np.linalg.norm(x)
+        pose = coal.Transform3s(np.column_stack([x, np.cross(z, x), z]), (a + b) / 2.0)
+        crossed = [str(jaka._model.frames[obj.parentFrame].name)
+                   for obj, placement in zip(geometry.geometryObjects, data.oMg)
+                   if coal.collide(coal.Capsule(0.0, length), pose, obj.geometry,
+                                   coal.Transform3s(placement.rotation, placement.translation),
+                                   coal.CollisionRequest(), coal.CollisionResult())]
+        assert found == (crossed[0] if crossed else None)
+        hits += bool(crossed)
+    assert 300 < hits < 1200  # both kinds of segment were drawn
+
+
 def test_an_arm_without_collision_geometry_blocks_nothing(ur5e):
     assert ur5e.sight_blocked(np.zeros(6), [0.0, 0.0, 0.0], [2.0, 2.0, 2.0]) is None  # straight through the arm

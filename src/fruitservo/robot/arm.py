@@ -70,8 +70,8 @@ class Arm:
             self._geometry = pin.GeometryModel()
         self._geometry_data = self._geometry.createData()
         self._geometry_placements = [self._geometry_data.oMg[k] for k in range(self._geometry.ngeoms)]  # live views
-        # each link's geometry lies inside a sphere of this radius about its placement (checked first: cheap)
-        self._geometry_bound_m = np.array([_bounding_radius(g.geometry) for g in self._geometry.geometryObjects])
+        # each link's geometry lies inside a sphere of this radius about its placement, squared (checked first: cheap)
+        self._geometry_bound_sq = [_bounding_radius(g.geometry) ** 2 for g in self._geometry.geometryObjects]
 
     @property
     def n_joints(self) -> int:
@@ -113,24 +113,36 @@ class Arm:
         pin.updateGeometryPlacements(self._model, self._data, self._geometry, self._geometry_data,
                                      np.asarray(q_rad, dtype=float))
         z = (b - a) / length
-        centres = np.array([m.translation for m in self._geometry_placements])
-        along = np.minimum(np.maximum((centres - a) @ z, 0.0), length)
-        off = a + along[:, None] * z - centres
-        near = np.sqrt((off * off).sum(axis=1)) <= self._geometry_bound_m
-        if not near.any():
+        near = self._links_near(a.tolist(), z.tolist(), length)
+        if not near:
             return None
         line = coal.Capsule(0.0, length)  # a capsule of no radius along its z axis: the segment itself
         helper = np.eye(3)[int(np.argmin(np.abs(z)))]
         x = np.cross(z, helper)
         x /= np.linalg.norm(x)
         pose = coal.Transform3s(np.column_stack([x, np.cross(z, x), z]), (a + b) / 2.0)
-        for k in np.flatnonzero(near):
-            obj, placement = self._geometry.geometryObjects[int(k)], self._geometry_placements[int(k)]
+        for k in near:
+            obj, placement = self._geometry.geometryObjects[k], self._geometry_placements[k]
             result = coal.CollisionResult()
             if coal.collide(line, pose, obj.geometry, coal.Transform3s(placement.rotation, placement.translation),
                             coal.CollisionRequest(), result):
                 return str(self._model.frames[obj.parentFrame].name)
         return None
+
+    def _links_near(self, a: list[float], z: list[float], length: float) -> list[int]:
+        """The links (geometry indices, in order) whose bounding sphere the segment from ``a`` along the unit vector
+        ``z`` for ``length`` m meets: the cheap first test of ``sight_blocked`` (plain floats: six links, where numpy's
+        per-call cost is most of the work)."""
+        ax, ay, az = a
+        zx, zy, zz = z
+        near = []
+        for k, placement in enumerate(self._geometry_placements):
+            cx, cy, cz = placement.translation.tolist()
+            along = min(max((cx - ax) * zx + (cy - ay) * zy + (cz - az) * zz, 0.0), length)
+            ox, oy, oz = ax + along * zx - cx, ay + along * zy - cy, az + along * zz - cz
+            if ox * ox + oy * oy + oz * oz <= self._geometry_bound_sq[k]:
+                near.append(k)
+        return near
 
     def hides(self, q_rad: Array, camera_m: Array, centre_m: Array, radius_m: float) -> bool:
         """Whether one of the arm's links at ``q_rad`` hides a fruit (centre ``centre_m``, base frame) from the camera:
