@@ -6,7 +6,8 @@ import pytest
 
 from fruitservo.config import FruitservoConfig, from_dict
 from fruitservo.control.nullspace import (
-    feature_interaction, feature_jacobian, orientation_drift, secondary_joint_velocity, prioritized_joint_velocity,
+    feature_interaction, feature_jacobian, joint_limit_gradient, joints_to_lock, orientation_drift,
+    prioritized_joint_velocity, secondary_joint_velocity,
 )
 from fruitservo.control.servo import Servo, Status
 from fruitservo.geometry import T_from_xyz_rpy
@@ -17,6 +18,26 @@ from fruitservo.sim.scenarios import PAPER_START_Q_DEG, fruit_ahead_of_camera, p
 
 CFG = FruitservoConfig()
 T_EE_CAM = T_from_xyz_rpy(CFG.hand_eye.xyz_m, CFG.hand_eye.rpy_rad)
+
+
+def test_the_limit_band_and_the_lock_follow_their_definitions_over_random_joints():
+    """Over seeded random joint states (some at rest, some exactly on a band's edge): the gradient is how far each
+    joint is inside the band next to a limit (negative below, positive above, else 0), and a joint is locked when,
+    moving towards a limit, braking at ``accel`` from its speed would stop it within ``zone`` of that limit."""
+    rng = np.random.default_rng(3)
+    q_min, q_max = np.full(6, -2.0), np.full(6, 2.5)
+    for _ in range(3000):
+        q = rng.uniform(-2.2, 2.7, 6)
+        band, zone, accel = rng.uniform(0.0, 0.6), rng.uniform(0.0, 0.3), rng.uniform(0.5, 10.0)
+        q[rng.integers(6)] = q_min[0] + band  # on the band's edge: not inside it
+        qd = rng.uniform(-3.0, 3.0, 6) * (rng.uniform(size=6) > 0.2)
+        inside_low, inside_high = q < q_min + band, q > q_max - band
+        expected = np.where(inside_low, q - (q_min + band), 0.0) + np.where(inside_high, q - (q_max - band), 0.0)
+        assert np.array_equal(joint_limit_gradient(q, q_min, q_max, band), expected)
+        stop = q + np.sign(qd) * qd**2 / (2.0 * accel)
+        locked = ((qd < 0) & (stop < q_min + zone)) | ((qd > 0) & (stop > q_max - zone))
+        assert np.array_equal(joints_to_lock(q, qd, q_min, q_max, accel, zone), locked)
+    assert not joints_to_lock(np.full(6, -1.99), np.zeros(6), q_min, q_max, 1.0, 0.1).any()  # at rest: never locked
 
 
 def test_interaction_matrix_matches_the_motion_of_a_projected_point():

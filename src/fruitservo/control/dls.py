@@ -50,10 +50,14 @@ class DampedJacobian:
         J[:3] *= length_scale
         self._U, s, self._Vt = np.linalg.svd(J, full_matrices=False)
         self._length_scale = length_scale
-        self.sigma_min = float(s[-1])
-        self.lam = damping(self.sigma_min, lambda0, w0)
-        denominator = s * s + self.lam * self.lam
-        self._gains = s / np.where(denominator > 0.0, denominator, 1.0)  # a zero singular value gets gain 0
+        values = s.tolist()  # six floats: plain arithmetic beats numpy's per-call overhead here
+        self.sigma_min = values[-1]
+        self.lam = lam = damping(self.sigma_min, lambda0, w0)
+        gains = []
+        for value in values:
+            denominator = value * value + lam * lam
+            gains.append(value / denominator if denominator > 0.0 else 0.0)  # a zero singular value gets gain 0
+        self._gains = np.array(gains)
 
     def solve(self, twist_base: Array) -> DlsSolution:
         """Eq. 15's joint velocities for the twist [v (m/s), w (rad/s)] in the base frame."""

@@ -48,6 +48,7 @@ class JointLimiter:
         self._input.max_velocity = list(self.qd_max)
         self._input.max_acceleration = [accel_rad_s2] * n
         self._input.max_jerk = [jerk_rad_s3] * n
+        self._input.current_position = [0.0] * n
         self._input.target_acceleration = [0.0] * n
         self._travel: tuple[CommandState, Array] | None = None
         self.reset()
@@ -118,11 +119,10 @@ class JointLimiter:
         return self.qd_rad_s
 
     def _profile(self, target: Array) -> Trajectory | None:
-        inp = self._input
-        inp.current_position = [0.0] * target.size
-        inp.current_velocity = list(self.state.qd_rad_s)
-        inp.current_acceleration = list(self.state.qdd_rad_s2)
-        inp.target_velocity = list(target)
+        inp = self._input  # its position stays 0: the profile's position is the travel from now
+        inp.current_velocity = self.state.qd_rad_s.tolist()
+        inp.current_acceleration = self.state.qdd_rad_s2.tolist()
+        inp.target_velocity = target.tolist()
         try:
             result = self._ruckig.calculate(inp, self._trajectory)
         except RuckigError:

@@ -52,7 +52,11 @@ def null_space_projector(A: Array, rank_tol: float = RANK_TOL) -> Array:
 
 def _rank(s: Array, rank_tol: float = RANK_TOL) -> int:
     """How many of the singular values ``s`` (largest first) are more than rounding."""
-    return int((s > rank_tol * max(1.0, float(s[0]))).sum()) if s.size else 0
+    values = s.tolist()  # a handful of floats: plain arithmetic beats numpy's per-call overhead here
+    if not values:
+        return 0
+    floor = rank_tol * max(1.0, values[0])
+    return sum(1 for value in values if value > floor)
 
 
 def _null_projector(Vt: Array, rank: int) -> Array:
@@ -63,15 +67,21 @@ def _null_projector(Vt: Array, rank: int) -> Array:
 
 def joint_limit_gradient(q_rad: Array, q_min_rad: Array, q_max_rad: Array, band_rad: float) -> Array:
     """How far each joint has entered the band next to its limits, rad (negative below, positive above, else 0)."""
-    low, high = q_min_rad + band_rad, q_max_rad - band_rad
-    return np.where(q_rad < low, q_rad - low, np.where(q_rad > high, q_rad - high, 0.0))
+    entered = []
+    for q, q_min, q_max in zip(q_rad.tolist(), q_min_rad.tolist(), q_max_rad.tolist()):  # six joints: plain floats
+        low, high = q_min + band_rad, q_max - band_rad
+        entered.append(q - low if q < low else q - high if q > high else 0.0)
+    return np.array(entered)
 
 
 def joints_to_lock(q_rad: Array, qd_rad_s: Array, q_min_rad: Array, q_max_rad: Array, accel_rad_s2: float,
                    zone_rad: float) -> Array:
     """Joints whose stop, braking from ``qd_rad_s`` now, would come within ``zone_rad`` of a limit they move towards."""
-    stop_at = q_rad + np.sign(qd_rad_s) * qd_rad_s**2 / (2.0 * accel_rad_s2)
-    return ((qd_rad_s < 0.0) & (stop_at < q_min_rad + zone_rad)) | ((qd_rad_s > 0.0) & (stop_at > q_max_rad - zone_rad))
+    locked = []
+    for q, qd, q_min, q_max in zip(q_rad.tolist(), qd_rad_s.tolist(), q_min_rad.tolist(), q_max_rad.tolist()):
+        stop_at = q + math.copysign(1.0, qd) * (qd * qd) / (2.0 * accel_rad_s2) if qd else q  # six joints: plain floats
+        locked.append((qd < 0.0 and stop_at < q_min + zone_rad) or (qd > 0.0 and stop_at > q_max - zone_rad))
+    return np.array(locked)
 
 
 def prioritized_joint_velocity(A: Array, J_w: Array, feature_rate: Array, free: Array, damping: float) -> Array:

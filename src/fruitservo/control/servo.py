@@ -180,6 +180,8 @@ class Servo:
         self._qd_max = arm.limits.qd_max_rad_s * cfg.limits.joint_speed_fraction
         self._limiter = JointLimiter(self._qd_max, cfg.limits.joint_accel_rad_s2, cfg.limits.joint_jerk_rad_s3)
         self._profile = ApproachProfile(cfg.fast, cfg.control.stop_tolerance_m)
+        margin = cfg.limits.joint_margin_rad  # where a joint may come to rest: inside its limits by the margin
+        self._rest_bounds = ((arm.limits.q_min_rad + margin).tolist(), (arm.limits.q_max_rad - margin).tolist())
         self.reset()
 
     def reset(self) -> None:
@@ -1001,9 +1003,10 @@ class Servo:
 
     def _joint_near_limit(self, rest_rad: Array) -> int | None:
         """First joint whose place of rest (``_rest_joints``) lies inside its position margin."""
-        lim, margin = self.arm.limits, self.cfg.limits.joint_margin_rad
-        bad = np.flatnonzero((rest_rad < lim.q_min_rad + margin) | (rest_rad > lim.q_max_rad - margin))
-        return int(bad[0]) if bad.size else None
+        for k, (rest, low, high) in enumerate(zip(rest_rad.tolist(), *self._rest_bounds)):  # six joints: plain floats
+            if rest < low or rest > high:
+                return k
+        return None
 
     def _rest_too_near_the_fruit(self, rest_rad: Array) -> float | None:
         """Where the camera would come to rest braking after the command about to be sent (at ``rest_rad``): its
