@@ -191,3 +191,22 @@ def test_a_pick_the_safety_layer_stops_is_reported_so_with_the_commands_it_sent(
     assert servo.status is Status.RUNNING and any(v.latched for v in record.safety)
     assert s.status == SAFETY_STOP and "workspace" in s.detail and not s.success
     assert s.peak_joint_accel_rad_s2 <= CFG.limits.joint_accel_rad_s2 + 1e-6
+
+
+def test_the_search_stall_watch_follows_its_definition_over_random_residuals():
+    """Over seeded random residual sequences (falling, flat, with ties), the running minima say stalled exactly when
+    the smallest of the last ``window`` residuals is more than ``share`` of the smallest before them, and never
+    within the first ``window``."""
+    from fruitservo.robot.reach import _StallWatch
+
+    rng = np.random.default_rng(5)
+    stalls = 0
+    for _ in range(2000):
+        n, window, share = int(rng.integers(1, 320)), int(rng.integers(1, 120)), rng.uniform(0.9, 1.0)
+        residuals = np.round(rng.uniform(0, 1, n) * np.linspace(1, rng.uniform(0.01, 2), n), int(rng.integers(1, 4)))
+        watch = _StallWatch(window)
+        for i, e in enumerate(residuals.tolist()):
+            expected = i >= window and min(residuals[i - window + 1:i + 1]) > share * min(residuals[:i - window + 1])
+            assert watch.stalled(e, share) == expected
+            stalls += expected
+    assert stalls > 1000  # both answers were asked for

@@ -14,6 +14,8 @@ cannot switch to without passing a singular pose.
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,8 +141,8 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
     rows = np.arange(points.size) if rows is None else rows
     best, best_drift = None, np.inf
     damping = IK_DAMPING_M2 * np.eye(rows.size)
-    errors: list[float] = []  # the largest residual of each iteration, m
-    for i in range(IK_ITERATIONS):
+    stall = _StallWatch(IK_STALL_ITERATIONS)
+    for _ in range(IK_ITERATIONS):
         T_ee, J = arm.kinematics(q, T_ee_cam[:3, 3])
         T = T_ee @ T_ee_cam
         R, p = T[:3, :3], T[:3, 3]
@@ -148,9 +150,7 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
         residual = (seen - targets).ravel()[rows]
         drift = orientation_drift(R_start, R)
         error = float(np.abs(residual).max())
-        errors.append(error)
-        if best is None and i >= IK_STALL_ITERATIONS and min(errors[-IK_STALL_ITERATIONS:]) > IK_STALL_SHARE * min(
-                errors[:-IK_STALL_ITERATIONS]):
+        if stall.stalled(error, IK_STALL_SHARE) and best is None:
             return None  # no nearer in the last IK_STALL_ITERATIONS: held at a limit or out of reach from here
         if error < IK_TOLERANCE_M:
             angle = float(np.linalg.norm(drift))
@@ -162,7 +162,9 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
                 return best  # converged and turning back no further
         Rt, J_w = R.T, J[3:]
         Rt_J_v = Rt @ J[:3]
-        A = np.vstack([skew(x) @ Rt @ J_w - Rt_J_v for x in seen])[rows]  # d(points in the camera frame)/dq
+        # d(points in the camera frame)/dq, one block of rows per point
+        A = (skew(seen[0]) @ Rt @ J_w - Rt_J_v if len(seen) == 1
+             else np.vstack([skew(x) @ Rt @ J_w - Rt_J_v for x in seen]))[rows]
         step = A.T @ np.linalg.solve(A @ A.T + damping, -residual)
         step = step - IK_ORIENTATION_GAIN * (null_space_projector(A) @ (J_w.T @ drift))
         largest = float(np.abs(step).max())
@@ -170,6 +172,29 @@ def _solve(arm: Arm, T_ee_cam: Array, q: Array, points_base_m: Array, targets_ca
             step *= IK_STEP_RAD / largest
         q = np.minimum(np.maximum(q + step, lo), hi)
     return best
+
+
+class _StallWatch:
+    """Whether a search's residual has stopped falling: the smallest of the last ``window`` residuals is more than
+    ``share`` of the smallest before them (kept as running minima: a search runs hundreds of iterations)."""
+
+    def __init__(self, window: int) -> None:
+        self._window: deque[tuple[int, float]] = deque()  # (iteration, residual), residuals rising from the left
+        self._recent: deque[float] = deque()  # the last ``window`` residuals, in order
+        self._size, self._before, self._count = window, math.inf, 0
+
+    def stalled(self, error: float, share: float) -> bool:
+        """Take this iteration's residual; whether the search has stalled (never within its first ``window``)."""
+        self._recent.append(error)
+        if len(self._recent) > self._size:
+            self._before = min(self._before, self._recent.popleft())
+        while self._window and self._window[-1][1] >= error:
+            self._window.pop()
+        self._window.append((self._count, error))
+        if self._window[0][0] <= self._count - self._size:
+            self._window.popleft()
+        self._count += 1
+        return self._count > self._size and self._window[0][1] > share * self._before
 
 
 def pose_ik(arm: Arm, T_ee_cam: Array, T_base_cam: Array, starts: list[Array], margin_rad: float,
