@@ -111,13 +111,49 @@ def test_goal_pose_is_found_in_reach_and_refused_out_of_it(jaka):
     assert not goal_pose(jaka, T_EE_CAM, q0, far, 0.06, 0.15, 0.45, 0.05, 1000.0).reachable
 
 
+def _out_of_reach_inside_the_bound(arm, q0):
+    """A fruit straight ahead of the camera at ``q0``, out of the arm's reach (farther than any of 20,000 random
+    poses puts the camera from the first joint, plus z*) but inside the bound of ``Arm.reach_m``: only a search
+    can refuse it."""
+    shoulder, bound = arm.reach_m(T_EE_CAM[:3, 3])
+    rng = np.random.default_rng(1)
+    farthest = max(float(np.linalg.norm((arm.T_base_ee(rng.uniform(arm.limits.q_min_rad, arm.limits.q_max_rad))
+                                         @ T_EE_CAM)[:3, 3] - shoulder)) for _ in range(20000))
+    for depth in np.arange(0.2, 2.0, 0.005):
+        fruit = fruit_ahead_of_camera(arm, CFG, q0, np.array([0.0, 0.0, depth]))
+        if float(np.linalg.norm(fruit - shoulder)) - 0.06 > (farthest + bound) / 2:
+            return fruit
+    raise AssertionError("no such place straight ahead")
+
+
+def test_the_reach_bound_holds_at_random_poses_and_refuses_without_a_search(jaka, ur5e, monkeypatch):
+    """``Arm.reach_m`` bounds the camera's distance from the first joint at every one of 20,000 random poses of
+    each arm; a fruit farther than it (and z*) is refused with that reason and no kinematics at all, while one out of
+    reach but inside it is still searched for and refused."""
+    for arm in (jaka, ur5e):
+        shoulder, bound = arm.reach_m(T_EE_CAM[:3, 3])
+        rng = np.random.default_rng(2)
+        for _ in range(20000):
+            camera = (arm.T_base_ee(rng.uniform(arm.limits.q_min_rad, arm.limits.q_max_rad)) @ T_EE_CAM)[:3, 3]
+            assert float(np.linalg.norm(camera - shoulder)) <= bound
+    q0 = np.deg2rad(PAPER_START_Q_DEG)
+    inside_the_bound = _out_of_reach_inside_the_bound(jaka, q0)
+    kinematics, calls = jaka.kinematics, []
+    monkeypatch.setattr(jaka, "kinematics", lambda *a: calls.append(1) or kinematics(*a))
+    beyond = goal_pose(jaka, T_EE_CAM, q0, fruit_ahead_of_camera(jaka, CFG, q0, np.array([0.0, 0.0, 1.5])),
+                       0.06, 0.15, 0.45, 0.05, 1000.0)
+    assert not beyond.reachable and "never comes farther" in beyond.reason and not calls
+    inside = goal_pose(jaka, T_EE_CAM, q0, inside_the_bound, 0.06, 0.15, 0.45, 0.05, 1000.0)
+    assert not inside.reachable and "optical axis at z*" in inside.reason and calls
+
+
 def test_a_search_that_stops_getting_nearer_gives_up_with_the_same_answer(jaka, monkeypatch):
     """Searches from starts that cannot reach the goal end at a joint limit: giving up once the residual stops
     falling gives the answer that running every iteration gives, at a fraction of the iterations."""
     import fruitservo.robot.reach as reach_module
 
     q0 = np.deg2rad(PAPER_START_Q_DEG)
-    far = fruit_ahead_of_camera(jaka, CFG, q0, np.array([0.0, 0.0, 1.5]))
+    far = _out_of_reach_inside_the_bound(jaka, q0)
     kinematics, calls = jaka.kinematics, []
     monkeypatch.setattr(jaka, "kinematics", lambda *a: calls.append(1) or kinematics(*a))
     decided = goal_pose(jaka, T_EE_CAM, q0, far, 0.06, 0.15, 0.45, 0.05, 1000.0)

@@ -73,6 +73,16 @@ class Arm:
         # each link's geometry lies inside a sphere of this radius about its placement, squared (checked first: cheap)
         self._geometry_bound_sq = [_bounding_radius(g.geometry) ** 2 for g in self._geometry.geometryObjects]
 
+    def reach_m(self, p_ee_m: Array) -> tuple[Array, float]:
+        """The first joint's origin (base frame, m), fixed whatever the joint angles, and a distance from it that the
+        point ``p_ee_m`` (flange frame, m) never exceeds at any joint angles: the sum of the chain's offsets past it
+        (each joint's origin from the last, the flange from the last joint's, the point from the flange), by the
+        triangle inequality whatever the rotations between them, m."""
+        placements = self._model.jointPlacements
+        offsets = [placements[j].translation for j in range(2, self._model.njoints)]
+        offsets += [self._model.frames[self._ee_id].placement.translation, np.asarray(p_ee_m, dtype=float)]
+        return np.array(placements[1].translation), float(sum(np.linalg.norm(t) for t in offsets))
+
     @property
     def n_joints(self) -> int:
         """Number of joints (always 6)."""

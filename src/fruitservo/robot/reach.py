@@ -60,6 +60,11 @@ def goal_pose(
     T0 = arm.T_base_ee(q0) @ T_ee_cam
     if not (np.all(np.isfinite(fruit_base_m)) and np.linalg.norm(fruit_base_m - T0[:3, 3]) <= MAX_GOAL_DISTANCE_M):
         return Reach(False, f"the fruit would be {np.linalg.norm(fruit_base_m - T0[:3, 3]):.3g} m away: no arm reaches it")
+    shoulder_m, reach_m = arm.reach_m(T_ee_cam[:3, 3])
+    beyond = float(np.linalg.norm(fruit_base_m - shoulder_m)) - z_star_m
+    if beyond > reach_m:  # no search can succeed (most of a campaign's searching went into fruit this far off)
+        return Reach(False, f"the camera would be {beyond:.3f} m from the arm's first joint, which it never comes "
+                            f"farther from than {reach_m:.3f} m: no joint angles put the fruit on the optical axis at z*")
     R_start = T0[:3, :3]
     rng = np.random.default_rng(0)  # the same seeds for every call: the decision is repeatable
     near = [q0] + [np.clip(q0 + rng.uniform(-1, 1, q0.size) * IK_RESTART_SPREAD_RAD, lo, hi) for _ in range(IK_RESTARTS)]
