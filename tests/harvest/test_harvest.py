@@ -226,14 +226,14 @@ def test_an_apple_out_of_reach_is_skipped_with_its_reason(jaka, cfg):
     _accounted(result)
     out = result.records[1]
     assert not result.reachable[1]
-    assert out.outcome is Outcome.UNREACHABLE and "limits" in out.reason, out.reason
+    assert out.outcome is Outcome.UNREACHABLE and "put the fruit on the optical axis at z*" in out.reason, out.reason
     assert Phase.GRASP not in out.phase_s and out.reason.startswith("servo: unreachable")
 
     sized = from_dict({"harvest": {"fruit_radius_range_m": [0.035, 0.059]}}, cfg)
     result = harvest(jaka, sized, tree)
     _accounted(result)
     out = result.records[1]
-    assert out.outcome is Outcome.UNREACHABLE and "limits" in out.reason, out.reason
+    assert out.outcome is Outcome.UNREACHABLE and "put the fruit on the optical axis at z*" in out.reason, out.reason
     assert not out.phase_s  # decided before the arm moved for it
 
 
