@@ -9,7 +9,8 @@ orientation drift stays within the servo's bound and the arm is not stretched in
 boundary (smallest singular value). When none is found near the start, seeded starts over the whole
 joint range tell apart a goal out of reach from one the arm reaches only in another configuration
 (another inverse-kinematics branch: elbow or wrist the other way), which a continuous servo
-cannot switch to without passing a singular pose.
+cannot switch to without passing a singular pose. A fruit farther from the arm's first joint than the chain's
+offsets add up to (``Arm.reach_m``), plus z*, is refused before any search: no joint angles can place it.
 """
 
 from __future__ import annotations
