@@ -72,16 +72,18 @@ class Arm:
         self._geometry_placements = [self._geometry_data.oMg[k] for k in range(self._geometry.ngeoms)]  # live views
         # each link's geometry lies inside a sphere of this radius about its placement, squared (checked first: cheap)
         self._geometry_bound_sq = [_bounding_radius(g.geometry) ** 2 for g in self._geometry.geometryObjects]
+        # the chain's offsets past the first joint (each joint's origin from the last, the flange from the last one's)
+        placements = self._model.jointPlacements
+        offsets = [placements[j].translation for j in range(2, self._model.njoints)]
+        offsets.append(self._model.frames[self._ee_id].placement.translation)
+        self._chain_m = float(sum(np.linalg.norm(t) for t in offsets))
+        self._first_joint_m = np.array(placements[1].translation)
 
     def reach_m(self, p_ee_m: Array) -> tuple[Array, float]:
         """The first joint's origin (base frame, m), fixed whatever the joint angles, and a distance from it that the
         point ``p_ee_m`` (flange frame, m) never exceeds at any joint angles: the sum of the chain's offsets past it
-        (each joint's origin from the last, the flange from the last joint's, the point from the flange), by the
-        triangle inequality whatever the rotations between them, m."""
-        placements = self._model.jointPlacements
-        offsets = [placements[j].translation for j in range(2, self._model.njoints)]
-        offsets += [self._model.frames[self._ee_id].placement.translation, np.asarray(p_ee_m, dtype=float)]
-        return np.array(placements[1].translation), float(sum(np.linalg.norm(t) for t in offsets))
+        and the point's from the flange, by the triangle inequality whatever the rotations between them, m."""
+        return self._first_joint_m.copy(), self._chain_m + float(np.linalg.norm(np.asarray(p_ee_m, dtype=float)))
 
     @property
     def n_joints(self) -> int:

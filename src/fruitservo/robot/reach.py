@@ -29,7 +29,6 @@ from fruitservo.robot.arm import Arm
 IK_ITERATIONS = 300
 IK_RESTARTS = 8            # seeded perturbations of the start pose tried after the start pose itself
 IK_RESTART_SPREAD_RAD = 0.6
-MAX_GOAL_DISTANCE_M = 10.0  # a fruit seen farther than this from the camera is out of any arm's reach
 IK_GLOBAL_STARTS = 40      # seeded starts over the whole joint range, when none near the start succeeds
 IK_TOLERANCE_M = 0.0005    # the fruit within this of its place in the camera frame
 IK_STEP_RAD = 0.3          # largest joint step of one iteration
@@ -59,8 +58,8 @@ def goal_pose(
     lo, hi = lim.q_min_rad + margin_rad, lim.q_max_rad - margin_rad
     q0 = np.asarray(q_start_rad, dtype=float)
     T0 = arm.T_base_ee(q0) @ T_ee_cam
-    if not (np.all(np.isfinite(fruit_base_m)) and np.linalg.norm(fruit_base_m - T0[:3, 3]) <= MAX_GOAL_DISTANCE_M):
-        return Reach(False, f"the fruit would be {np.linalg.norm(fruit_base_m - T0[:3, 3]):.3g} m away: no arm reaches it")
+    if not np.all(np.isfinite(fruit_base_m)):
+        return Reach(False, f"the fruit's place {np.asarray(fruit_base_m).tolist()} is not finite: no arm reaches it")
     shoulder_m, reach_m = arm.reach_m(T_ee_cam[:3, 3])
     beyond = float(np.linalg.norm(fruit_base_m - shoulder_m)) - z_star_m
     if beyond > reach_m:  # no search can succeed (most of a campaign's searching went into fruit this far off)
