@@ -20,6 +20,7 @@ from fruitservo.robot import DEFAULT_ARM
 
 if TYPE_CHECKING:
     from fruitservo.calibration import Board
+    from fruitservo.experiments.reach_audit import OutcomeAudit
     from fruitservo.metrics import TrialSummary
     from fruitservo.perception.detect import Detector
     from fruitservo.perception.pipeline import BoxFit
@@ -261,19 +262,38 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def cmd_reach_audit(args: argparse.Namespace) -> int:
     """An independent search for goal poses of the picks a campaign declared unreachable."""
     from fruitservo.experiments.campaign import read_table
-    from fruitservo.experiments.reach_audit import AUDIT_STARTS, audit_unreachable
+    from fruitservo.experiments.reach_audit import AUDIT_STARTS, audit_outcomes, audit_unreachable
     from fruitservo.robot.arm import load_arm
 
     folder = Path(args.folder)
     meta = json.loads((folder / "campaign.json").read_text())
     cfg = from_dict(meta["config"])
     rows = [r | {"scenario": meta["scenario"]} for r in read_table(folder / "trials.csv")]
+    if args.outcomes:
+        return _print_outcome_audit(audit_outcomes(rows, load_arm(args.arm), cfg))
     result = audit_unreachable(rows, load_arm(args.arm), cfg, args.sample)
     print(f"{result.sampled} of {sum(r['status'] == 'unreachable' for r in rows)} picks declared unreachable searched "
           f"again (SciPy least squares, {1 + AUDIT_STARTS} starts x each plausible fruit size if refused before moving, "
           f"the true size if after): {result.found_reachable} found reachable"
           + (f" (seeds {', '.join(map(str, result.seeds_found))})" if result.seeds_found else ""))
     return 0 if result.found_reachable == 0 else 1
+
+
+def _print_outcome_audit(result: OutcomeAudit) -> int:
+    """``reach-audit --outcomes``: the table graded against the independent search."""
+    from collections import Counter
+
+    def listed(picks: tuple[tuple[int, str], ...]) -> str:
+        by_status = Counter(status for _, status in picks)
+        return ", ".join(f"{status} {n}" for status, n in sorted(by_status.items())) + (
+            f" (trials {', '.join(str(t) for t, _ in picks)})" if picks else "none")
+
+    print(f"{result.picks} picks; reachable by the independent search of the true fruit (or reached): "
+          f"{result.reachable}; of those reached under 3 mm: {result.reached_under_3mm} "
+          f"({result.share_reached_under_3mm:.1%})")
+    print(f"not reached, though the true fruit's goal is reachable: {listed(result.failed_reachable)}")
+    print(f"not reached, and no goal pose found for the true fruit either: {listed(result.failed_out_of_reach)}")
+    return 0
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -381,6 +401,7 @@ def cmd_ros2(args: argparse.Namespace) -> int:
 def _board(args: argparse.Namespace) -> Board:
     """The calibration target the options name: ``--charuco`` squares with ``--marker``, else ``--board``."""
     from fruitservo.calibration import Board
+    from fruitservo.experiments.reach_audit import OutcomeAudit
 
     key, text = ("--charuco", args.charuco) if args.charuco else ("--board", args.board)
     try:
@@ -581,6 +602,9 @@ def build_parser() -> argparse.ArgumentParser:
     audit.add_argument("folder", help="a campaign folder (its campaign.json and trials.csv)")
     audit.add_argument("--sample", type=int, default=50, help="how many unreachable picks to search again")
     audit.add_argument("--arm", default=DEFAULT_ARM)
+    audit.add_argument("--outcomes", action="store_true",
+                       help="grade every pick instead: search again for the true fruit's goal of each pick not "
+                            "reached, whatever its status, and print the share of the reachable ones reached under 3 mm")
     audit.set_defaults(func=cmd_reach_audit)
 
     compare = sub.add_parser("compare", help="compare methods on the same seeded trials")

@@ -10,6 +10,12 @@ servo's: joints ``limits.reach_margin_rad`` inside their limits, drift at most
 fruit radius the prior admits (r_a -+ 2 sigma moves the goal along the line of sight) for a pick refused before
 moving; for one refused after moving (the servo measured the fruit's size on the way and found it out of reach), for
 the true radius.
+
+``audit_outcomes`` grades a whole table against that search instead of against the servo's own
+decisions: a pick counts as reachable when it was reached or when the search finds a goal pose for
+the true fruit (its true radius, its true place), whatever status the servo gave it. A campaign's
+summary takes the servo's word for which picks are out of reach (``unreachable``) and counts every
+``blocked`` pick as a failure; this grading does neither.
 """
 
 from __future__ import annotations
@@ -54,6 +60,44 @@ def audit_unreachable(rows: list[dict], arm: Arm, cfg: FruitservoConfig, sample:
                                     rng):
             found.append(int(row["seed"]))
     return AuditResult(len(chosen), len(found), tuple(found))
+
+
+@dataclass(frozen=True, slots=True)
+class OutcomeAudit:
+    """A campaign table graded against the independent search: which picks it finds reachable, and how they ended."""
+
+    picks: int
+    reachable: int                 # reached, or not reached with a goal pose the search finds for the true fruit
+    reached_under_3mm: int
+    failed_reachable: tuple[tuple[int, str], ...]     # (trial, status): not reached, the true goal reachable
+    failed_out_of_reach: tuple[tuple[int, str], ...]  # (trial, status): not reached, no goal pose found either
+
+    @property
+    def share_reached_under_3mm(self) -> float:
+        """Of the picks the search finds reachable, the share reached with an error under 3 mm."""
+        return self.reached_under_3mm / self.reachable if self.reachable else float("nan")
+
+
+def audit_outcomes(rows: list[dict], arm: Arm, cfg: FruitservoConfig, seed: int = 0) -> OutcomeAudit:
+    """Every pick of a table that was not reached searched again for a goal pose of the true fruit; a reached
+    pick is reachable by what it did."""
+    from fruitservo.sim.scenarios import point_scenario
+
+    rng = np.random.default_rng(seed)
+    reachable, under = 0, 0
+    failed: list[tuple[int, str]] = []
+    out: list[tuple[int, str]] = []
+    for row in rows:
+        if row["status"] == "reached":
+            reachable += 1
+            under += float(row["error_mm"]) < 3.0
+            continue
+        scenario = point_scenario(str(row.get("scenario", "wide")), arm, cfg, int(row["seed"]), randomize=True)
+        radius = scenario.fruit_radius_m
+        found = _independent_goal_exists(arm, cfg, scenario.q0_rad, scenario.fruit_world_m, radius, (radius,), rng)
+        reachable += found
+        (failed if found else out).append((int(row["trial"]), str(row["status"])))
+    return OutcomeAudit(len(rows), reachable, under, tuple(failed), tuple(out))
 
 
 def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fruit_base: np.ndarray,
