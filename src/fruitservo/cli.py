@@ -267,6 +267,9 @@ def cmd_reach_audit(args: argparse.Namespace) -> int:
 
     folder = Path(args.folder)
     meta = json.loads((folder / "campaign.json").read_text())
+    if meta["scenario"] == TREE:
+        raise ValueError(f"{folder} is a tree campaign: reach-audit rebuilds single picks (each apple's outcome is in "
+                         "its tree's harvest table)")
     cfg = from_dict(meta["config"])
     rows = [r | {"scenario": meta["scenario"]} for r in read_table(folder / "trials.csv")]
     if args.outcomes:

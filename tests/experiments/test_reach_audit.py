@@ -45,3 +45,13 @@ def test_reach_audit_outcomes_prints_the_graded_campaign(tmp_path, capsys):
     assert main(["reach-audit", str(tmp_path), "--outcomes"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("3 picks;") and f"of those reached under 3 mm: {hits} (" in out
+
+
+def test_reach_audit_refuses_a_tree_campaign_by_name(tmp_path, capsys):
+    import json
+
+    from fruitservo.cli import main
+
+    (tmp_path / "campaign.json").write_text(json.dumps({"scenario": "tree", "config": {}}))
+    assert main(["reach-audit", str(tmp_path), "--outcomes"]) == 2
+    assert "is a tree campaign" in capsys.readouterr().err
