@@ -139,8 +139,9 @@ def test_ascii_port_that_vanishes_is_reported_and_reopened(ptys):
     reasons = [laser.read().reason for _ in range(3)]
     assert any("port lost" in r for r in reasons)
     ptys.start()
+    reading = laser.read()  # reopened, within max_age_s of the last line: that line is from before the loss
+    assert reading.range_m is None and reading.reason == "no line received yet"
     with open(ptys.a, "wb", buffering=0) as writer:
-        reading = laser.read()
         for _ in range(200):
             writer.write(b"D=0210.0mm\n")
             time.sleep(0.005)

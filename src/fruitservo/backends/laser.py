@@ -161,7 +161,8 @@ class AsciiLaser:
     Each ``read`` drains what has arrived. A line is stamped with the earliest time it can have
     arrived, the previous drain (the OS may have held it since then), so a line that sat in the
     buffer never passes as fresh: call ``read`` at least every ``max_age_s``. The newest complete
-    line decides: an error or garbage line after a distance means no distance now.
+    line decides: an error or garbage line after a distance means no distance now. A line from
+    before the port was lost is never served once it is open again.
     """
 
     def __init__(self, params: AsciiLaserParams) -> None:
@@ -183,7 +184,7 @@ class AsciiLaser:
 
     def _open(self) -> None:
         self._serial = self._serial_module.Serial(self.params.port, self.params.baudrate, timeout=0)
-        self._buffer, self._drained_s = b"", time.monotonic()
+        self._buffer, self._newest, self._drained_s = b"", None, time.monotonic()
 
     def read(self) -> RangeReading:
         """The newest streamed distance if it is fresh (or why there is none)."""
