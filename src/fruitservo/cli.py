@@ -238,7 +238,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if "reachable" in s:
         r, d = s["reachable"], s["share_declared"]
         print(f"declared before moving: unreachable {d['unreachable']:.1%}, blocked {d['blocked']:.1%}; after moving: "
-              f"out of reach once the fruit was measured {s['share_unreachable_after_moving']:.1%}, stopped at a joint "
+              f"out of reach once the fruit was measured {s['share_unreachable_after_moving']:.1%}, blocked once measured at "
+              f"a viewing pose {s['share_blocked_after_moving']:.1%}, stopped at a joint "
               f"limit {s['share_limit_after_moving']:.1%}")
         e = r["reached_error_mm"]
         print(f"reachable picks {r['picks']}: reached under 3 mm {r['share_reached_under_3mm']:.1%} "

@@ -277,6 +277,9 @@ class LimitParams(_Validated):
                                  "(room to arrive at speed and brake), rad")
     reposition: bool = _p(True, None, "when the servo's own path is blocked, first move the joints to a viewing pose "
                           "in the goal's configuration (else: blocked)")
+    measure_at_view: bool = _p(True, None, "when every viewing pose's path fails for more plausible fruit sizes than "
+                               "one, move to the one that fails for fewest and rehearse the pick again there once the "
+                               "fruit's size is measured (else: blocked before moving)")
     reposition_standoff_m: float = _p(0.25, POSITIVE, "the viewing pose sees the fruit on its optical axis this far "
                                       "away, m")
     workspace_margin_m: float = _p(0.03, NON_NEGATIVE, "the servo's paths (rehearsed picks, joint moves) keep the camera "

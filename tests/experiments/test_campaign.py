@@ -177,3 +177,16 @@ def test_a_camera_that_went_inside_the_fruit_shows_in_the_summary_whatever_its_s
     rows[1] = rows[1] | {"nearest_mm": rows[1]["fruit_radius_m"] * 1000.0 - 4.0}  # as two picks did before 502dd94
     into = summarize_table(rows)["nearest_surface_mm"]
     assert into["picks_inside_fruit"] == 1 and into["trial_of_min"] == 1 and into["min"] == pytest.approx(-4.0)
+
+
+def test_a_pick_blocked_after_its_move_to_a_viewing_pose_is_not_counted_as_declared_before_moving():
+    """``blocked`` is decided before moving, or at a viewing pose once the fruit is measured there
+    (``limits.measure_at_view``): the summary keeps the two apart by whether the arm moved."""
+    spec = CampaignSpec("wide", "continuous", 2, seed=5, engine="point")
+    rows = [run_one(spec, k) for k in range(2)]
+    assert all(float(r["motion_time_s"]) > 0.0 for r in rows)
+    rows[0] = rows[0] | {"status": "blocked"}  # blocked after moving
+    rows[1] = rows[1] | {"status": "blocked", "motion_time_s": 0.0}  # blocked before moving
+    summary = summarize_table(rows)
+    assert summary["share_blocked_after_moving"] == 0.5
+    assert summary["share_declared"]["blocked"] == 0.5

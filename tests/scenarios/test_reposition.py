@@ -158,3 +158,43 @@ def test_a_rehearsal_that_does_not_arrive_in_time_counts_as_a_path_that_fails(ja
     short = from_dict({"limits": {"max_duration_s": 1.0}}, CFG)
     why = Servo(jaka, short)._rehearse(scenario.q0_rad, scenario.fruit_world_m, 0.047)
     assert "would not get there" in why and "no arrival within 1 s" in why
+
+
+MEASURED_AT_VIEW_TRIAL = 355  # a wide pick (campaign seed 0) of a 30 mm fruit whose paths fail for most plausible sizes
+
+
+def test_a_pick_blocked_for_most_plausible_sizes_moves_to_measure_the_fruit_and_is_reached(jaka):
+    """The straight path fails for every plausible radius of this small fruit and every viewing pose's path for two
+    of the three: before ``limits.measure_at_view`` the pick was blocked. Now the servo moves to the viewing pose
+    whose path fails for fewest, measures the fruit there (30 mm: nearer than any plausible place), rehearses again
+    for the fruit as measured, and goes on to reach it."""
+    from fruitservo.experiments.campaign import trial_seed
+
+    seed = trial_seed(0, MEASURED_AT_VIEW_TRIAL)
+    off = from_dict({"limits": {"measure_at_view": False}}, CFG)
+    servo, record, scenario = _run(jaka, off, seed)
+    assert servo.status is Status.BLOCKED and np.array_equal(record.q_rad[-1], scenario.q0_rad)
+
+    servo, record, scenario = _run(jaka, CFG, seed)
+    stages = [t.stage for t in record.telemetry]
+    assert stages[0] is Stage.REPOSITION and Stage.APPROACH in stages
+    assert servo.status is Status.REACHED, record.telemetry[-1].detail
+    assert abs(servo.fruit_radius_m - scenario.fruit_radius_m) < 0.001
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
+
+
+MEASURED_BLOCKED_TRIAL = 888  # a wide pick (campaign seed 0, fast) whose path fails even for the fruit as measured
+
+
+def test_a_pick_moved_to_measure_the_fruit_stops_blocked_at_rest_when_its_path_fails_for_the_measured_fruit(jaka):
+    """The other outcome of ``limits.measure_at_view``: at the viewing pose the fruit is measured (37 mm here), the
+    rehearsal from there fails for it as well, and the servo brakes to rest with the reason, after the move."""
+    from fruitservo.experiments.campaign import trial_seed
+
+    fast = from_dict({"control": {"method": "fast"}}, CFG)
+    servo, record, scenario = _run(jaka, fast, trial_seed(0, MEASURED_BLOCKED_TRIAL))
+    assert servo.status is Status.BLOCKED
+    assert record.telemetry[-1].detail.startswith("measured at 37 mm radius from the viewing pose, the path")
+    assert Stage.REPOSITION in [t.stage for t in record.telemetry]
+    assert np.linalg.norm(record.q_rad[-1] - scenario.q0_rad) > 0.1  # it moved
+    assert np.all(np.abs(record.telemetry[-1].qd_rad_s) < 1e-9)  # and ends at rest

@@ -71,7 +71,7 @@ class Status(enum.StrEnum):
     LIMIT = "limit"  # a joint, or the camera nearing the fruit, cannot stop inside its margin
     TIMEOUT = "timeout"
     UNREACHABLE = "unreachable"  # decided before moving: no allowed pose puts the camera at the goal
-    BLOCKED = "blocked"  # decided before moving: the goal is in reach, the servo's path to it crosses a joint limit
+    BLOCKED = "blocked"  # the goal is in reach, the servo's path to it is not (before moving, or once measured at a view)
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,6 +204,7 @@ class Servo:
         self._fruit_base_m: Array | None = None  # fruit centre where it was last seen, base frame: dead reckoning
         self._seen_from_m: Array | None = None  # and the camera's place then
         self._move: JointMove | None = None  # the joint move to a viewing pose under way, if any
+        self._view_to_measure = False  # that viewing pose's path is rehearsed again once the fruit is measured
 
     @property
     def status(self) -> Status:
@@ -314,7 +315,11 @@ class Servo:
         straight path that fails for some of them; the pick is blocked only when the straight path fails
         for every plausible radius and no viewing pose will do (the rehearsal's fruit is where the first
         sighting puts it for each radius: a path that fails for the larger radii's deeper places gets
-        there for the true fruit as often as not: in 7 of 8 `wide` picks once blocked for two of three)."""
+        there for the true fruit as often as not: in 7 of 8 `wide` picks once blocked for two of three). Where
+        the straight path fails for every plausible radius and so does every viewing pose for all but one,
+        ``limits.measure_at_view`` moves to the viewing pose whose path fails for fewest (the fruit straight
+        ahead, where the laser measures its size at once) and the pick is rehearsed again there for the
+        measured fruit (``_measured_path_blocked``)."""
         try:
             self._reach = self._decide_reach(seen, q, T_base_cam)
         except np.linalg.LinAlgError as exc:  # a numerical failure must not end the process
@@ -326,9 +331,11 @@ class Servo:
                 return (Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE), self._reach.reason
             return None
         blocked = self._blocked_paths(q, seen, T_base_cam)
+        every_size = len(blocked) == len(self.cfg.depth.plausible_radii_m)
         if blocked and reposition:
-            self._move = self._plan_reposition(seen, q, T_base_cam, 0 if len(blocked) == 1 else 1)
-        if self._move is None and len(blocked) == len(self.cfg.depth.plausible_radii_m):  # whatever its size
+            self._move = self._plan_reposition(seen, q, T_base_cam, 0 if len(blocked) == 1 else 1,
+                                               measure=every_size and self.cfg.limits.measure_at_view)
+        if self._move is None and every_size:  # whatever its size
             return Status.BLOCKED, blocked[0]
         return None
 
@@ -338,7 +345,8 @@ class Servo:
         return [why for radius in self.cfg.depth.plausible_radii_m
                 if (why := self._rehearse(q_from, self._fruit_base(seen, T_base_cam, radius), radius))]
 
-    def _plan_reposition(self, seen: ObservationCheck, q: Array, T_base_cam: Array, tolerated: int) -> JointMove | None:
+    def _plan_reposition(self, seen: ObservationCheck, q: Array, T_base_cam: Array, tolerated: int,
+                         measure: bool = False) -> JointMove | None:
         """A joint move to a viewing pose (``limits.reposition``) from which the servo's path gets to the goal
         (rehearsed for each plausible radius, failing for at most ``tolerated`` of them), or None when no
         candidate does. The candidates, nearest first: the camera on the fruit's line of sight at the
@@ -348,11 +356,14 @@ class Servo:
         goal's); and only when none of those will do and the straight path is blocked, line-of-sight
         poses searched from seeded starts over the whole joint range (other arm configurations: a long
         joint move past whatever is around the arm). Within each group the first that fails for no
-        radius is taken, else the one that fails for fewest."""
+        radius is taken, else the one that fails for fewest. With ``measure``, when none is within
+        ``tolerated``, the candidate that fails for fewest radii (not all) is taken all the same, to be
+        rehearsed again once the fruit is measured there."""
         lim, reach = self.cfg.limits, self._reach
         if reach is None or reach.q_goal_rad is None:
             return None
         chosen, q_view = None, None
+        closest: tuple[int, JointMove, Array] | None = None  # the candidate that fails for fewest radii
         for group in (self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=True),
                       self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=False) if tolerated else ()):
             fewest = tolerated + 1
@@ -364,12 +375,17 @@ class Servo:
                 if move is None or self._move_leaves_workspace(move):
                     continue
                 failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
+                if closest is None or failures < closest[0]:
+                    closest = (failures, move, view.q_goal_rad)
                 if failures < fewest:
                     chosen, q_view, fewest = move, view.q_goal_rad, failures
                 if fewest == 0:
                     break
             if chosen is not None:
                 break
+        if chosen is None and measure and closest is not None and closest[0] < len(self.cfg.depth.plausible_radii_m):
+            _, chosen, q_view = closest
+            self._view_to_measure = True
         if q_view is not None and self.method is Method.FAST:  # the camera inside fast.speed_m_s on the way too
             chosen = paced_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, q_view, self._qd_max,
                                       lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3, self._camera_speed,
@@ -478,6 +494,18 @@ class Servo:
             return ""
         return (f"measured at {self.fruit_radius_m * 1000:.0f} mm radius, the fruit is out of reach: {loose.reason} "
                 "(stopped after moving)")
+
+    def _measured_path_blocked(self, q: Array) -> str:
+        """After a move to a viewing pose taken to measure the fruit (``limits.measure_at_view``): why the servo's
+        path from here would not get to the fruit where, and as large as, it is now measured, or ''. The move was
+        made because the path from the viewing pose failed for some of the plausible sizes only."""
+        if not self._view_to_measure:
+            return ""
+        self._view_to_measure = False
+        assert self._fruit_base_m is not None
+        why = self._rehearse(q, self._fruit_base_m, self.fruit_radius_m)
+        return (f"measured at {self.fruit_radius_m * 1000:.0f} mm radius from the viewing pose, {why} (stopped after "
+                "moving)") if why else ""
 
     def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:
         """Run this pick on the arm model first (point engine, ideal sensors, the fruit where it was first
@@ -630,6 +658,9 @@ class Servo:
             why = self._measured_out_of_reach(q)
             if why:
                 return self._brake(t_s, Status.UNREACHABLE, why, record)
+            why = self._measured_path_blocked(q)
+            if why:
+                return self._brake(t_s, Status.BLOCKED, why, record)
         if plan.laser_missing and plan.stage is Stage.APPROACH:
             if math.isnan(self._sup.t_laser_missing_since_s):
                 self._sup.t_laser_missing_since_s = t_s

@@ -385,15 +385,16 @@ def moved(row: dict) -> bool:
 def _reachable_summary(rows: list[dict]) -> dict:
     """The picks not declared out of reach: how many end reached under 3 mm, their errors (reached ones: median, p95,
     max, mean X and Y), the median error per 5 mm band of true radius; the shares declared unreachable or blocked
-    before moving, found out of reach once the fruit's size was measured (after moving), and stopped at a joint
-    limit after moving."""
+    before moving, found out of reach once the fruit's size was measured (after moving), blocked once it was measured
+    at a viewing pose (after moving), and stopped at a joint limit after moving."""
     n = len(rows)
     declared = {s: sum(r["status"] == s and not moved(r) for r in rows) / n for s in BEFORE_MOVING}
     reachable = [r for r in rows if r["status"] != "unreachable"]
     attempted = [r for r in reachable if r["status"] != "blocked"]
     reached = [r for r in attempted if r["status"] == "reached"]
     out: dict = {"share_declared": declared, "share_limit_after_moving": sum(r["status"] == "limit" for r in rows) / n,
-                 "share_unreachable_after_moving": sum(r["status"] == "unreachable" and moved(r) for r in rows) / n}
+                 "share_unreachable_after_moving": sum(r["status"] == "unreachable" and moved(r) for r in rows) / n,
+                 "share_blocked_after_moving": sum(r["status"] == "blocked" and moved(r) for r in rows) / n}
     if not reached:
         return out
     e = np.array([float(r["error_mm"]) for r in reached])
