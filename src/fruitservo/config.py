@@ -280,6 +280,9 @@ class LimitParams(_Validated):
     measure_at_view: bool = _p(True, None, "when every viewing pose's path fails for more plausible fruit sizes than "
                                "one, move to the one that fails for fewest and rehearse the pick again there once the "
                                "fruit's size is measured (else: blocked before moving)")
+    recheck_when_measured: bool = _p(True, None, "once the fruit's size is measured, rehearse the rest of the pick "
+                                     "for the fruit as measured; where that path fails, brake to rest and move to a "
+                                     "viewing pose first (with limits.reposition; none found: blocked, after moving)")
     reposition_standoff_m: float = _p(0.25, POSITIVE, "the viewing pose sees the fruit on its optical axis this far "
                                       "away, m")
     workspace_margin_m: float = _p(0.03, NON_NEGATIVE, "the servo's paths (rehearsed picks, joint moves) keep the camera "

@@ -267,10 +267,11 @@ SINGULAR_PATH_SEEDS = (465537921, 180735306, 2629773747)  # wide picks (trials 1
 def test_the_approach_slows_where_its_path_bends_towards_a_singular_pose(jaka, seed):
     """Where the joint speeds an approach takes change steeply along its path (a near-singular pose ahead), the profile
     slows so that the joints can follow (``fast.bend_accel_share``) and the pick is reached; with no such limit the
-    camera comes into the near-singular poses fast and the pick is lost."""
+    camera comes into the near-singular poses fast and the pick is lost. (The recheck once the fruit is measured,
+    ``limits.recheck_when_measured``, rescues some of those picks another way: off here, to see the limit alone.)"""
     ends = {}
     for share in (FAST.fast.bend_accel_share, 0.0):
-        cfg = from_dict({"fast": {"bend_accel_share": share}}, FAST)
+        cfg = from_dict({"fast": {"bend_accel_share": share}, "limits": {"recheck_when_measured": False}}, FAST)
         scenario = point_scenario("wide", jaka, cfg, seed, randomize=True)
         servo = Servo(jaka, cfg)
         record = run_trial(scenario.point_sim(jaka, cfg), servo)

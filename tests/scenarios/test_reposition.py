@@ -198,3 +198,39 @@ def test_a_pick_moved_to_measure_the_fruit_stops_blocked_at_rest_when_its_path_f
     assert Stage.REPOSITION in [t.stage for t in record.telemetry]
     assert np.linalg.norm(record.q_rad[-1] - scenario.q0_rad) > 0.1  # it moved
     assert np.all(np.abs(record.telemetry[-1].qd_rad_s) < 1e-9)  # and ends at rest
+
+
+RECHECKED_TRIAL = 443  # a wide pick (campaign seed 0) whose rest of path, rehearsed once the fruit is measured, fails
+RECHECKED_BLOCKED_TRIAL = 795  # one whose rest of path fails for the fruit as measured, with no viewing pose to go to
+
+
+def test_a_pick_whose_path_fails_for_the_fruit_as_measured_brakes_moves_to_a_viewing_pose_and_is_reached(jaka):
+    """The first sighting's rehearsals were for the plausible sizes; once the fruit's size is measured the rest of
+    the path is rehearsed for it as measured (``limits.recheck_when_measured``). Here it fails: the servo brakes to
+    rest, finds a viewing pose from there, moves to it and reaches the fruit; without the recheck the pick stops at
+    joint 4's limit."""
+    from fruitservo.experiments.campaign import trial_seed
+
+    seed = trial_seed(0, RECHECKED_TRIAL)
+    off = from_dict({"limits": {"recheck_when_measured": False}}, CFG)
+    servo, record, _ = _run(jaka, off, seed)
+    assert servo.status is Status.LIMIT and "joint4" in record.telemetry[-1].detail
+
+    servo, record, _ = _run(jaka, CFG, seed)
+    assert servo.status is Status.REACHED, record.telemetry[-1].detail
+    details = [t.detail for t in record.telemetry]
+    braking = next(k for k, d in enumerate(details) if d.endswith("braking to look for a viewing pose"))
+    assert details[braking].startswith("measured at ")
+    moved = next(k for k, t in enumerate(record.telemetry) if t.stage is Stage.REPOSITION)
+    assert moved > braking and not np.any(record.telemetry[moved - 1].qd_rad_s)  # the search ran at rest
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
+
+
+def test_a_pick_whose_path_fails_for_the_fruit_as_measured_and_no_viewing_pose_helps_stops_blocked_at_rest(jaka):
+    from fruitservo.experiments.campaign import trial_seed
+
+    servo, record, scenario = _run(jaka, CFG, trial_seed(0, RECHECKED_BLOCKED_TRIAL))
+    assert servo.status is Status.BLOCKED
+    assert record.telemetry[-1].detail.endswith("and no viewing pose gets there (stopped after moving)")
+    assert np.linalg.norm(record.q_rad[-1] - scenario.q0_rad) > 0.1
+    assert np.all(np.abs(record.telemetry[-1].qd_rad_s) < 1e-9)

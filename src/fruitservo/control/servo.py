@@ -58,6 +58,8 @@ CAMERA_SPEED_AHEAD = 2.0  # the wanted velocity is held inside the limit this ma
 CAMERA_SPEED_TRIES = 3  # a command over the limit is taken again at most this many times
 CAMERA_SPEED_MARGIN = 0.99  # each time aiming this far under the limit
 BEND_STEP_M = 0.005  # fast: the approach path's bend is taken by steps of this length along it, m
+RECHECK_DEPTH_SHARE = 0.05  # the fruit's two depths agree to this share of the laser's: its place is measured
+MEASURED_LINE_M = 0.1  # a measured fruit's viewing line: through it and this far beyond it, away from the camera, m
 MOVE_SAMPLE_S = 0.02  # a planned joint move is checked against the workspace box this often along its way, s
 
 
@@ -205,6 +207,8 @@ class Servo:
         self._seen_from_m: Array | None = None  # and the camera's place then
         self._move: JointMove | None = None  # the joint move to a viewing pose under way, if any
         self._view_to_measure = False  # that viewing pose's path is rehearsed again once the fruit is measured
+        self._replan_why = ""  # why the rest of the path fails for the fruit as measured: braking to replan
+        self._path_rechecked = False  # the rest of the path has been rehearsed for the fruit as measured
 
     @property
     def status(self) -> Status:
@@ -282,6 +286,8 @@ class Servo:
             if not self._move.done:
                 return self._follow_move(t_s)
             self._end_move(t_s, T_base_cam)
+        if self._replan_why:
+            return self._replan(t_s, q, T_base_cam)
         cam = self.cfg.camera
         seen = None if observation is None else check_observation(observation, cam.width_px, cam.height_px, cam.f_px)
         cut = seen is not None and seen.ok and self._cut_by_arm(seen, t_s, q, T_base_cam)
@@ -339,13 +345,22 @@ class Servo:
             return Status.BLOCKED, blocked[0]
         return None
 
-    def _blocked_paths(self, q_from: Array, seen: ObservationCheck, T_base_cam: Array) -> list[str]:
-        """For each plausible radius of the fruit seen from ``T_base_cam``: why the servo's path from
-        ``q_from`` would not get there (none: an empty list)."""
-        return [why for radius in self.cfg.depth.plausible_radii_m
-                if (why := self._rehearse(q_from, self._fruit_base(seen, T_base_cam, radius), radius))]
+    def _blocked_paths(self, q_from: Array, seen: ObservationCheck | None, T_base_cam: Array) -> list[str]:
+        """For each place the fruit may be at (``_candidate_places``): why the servo's path from ``q_from`` would
+        not get there (none: an empty list)."""
+        return [why for place, radius in self._candidate_places(seen, T_base_cam)
+                if (why := self._rehearse(q_from, place, radius))]
 
-    def _plan_reposition(self, seen: ObservationCheck, q: Array, T_base_cam: Array, tolerated: int,
+    def _candidate_places(self, seen: ObservationCheck | None, T_base_cam: Array) -> list[tuple[Array, float]]:
+        """(place in the base frame, m; radius, m) of the fruit: where ``seen`` from ``T_base_cam`` puts it for each
+        plausible radius, or, once its size is measured, where it is measured to be."""
+        if self._size_known():
+            assert self._fruit_base_m is not None
+            return [(self._fruit_base_m, self.fruit_radius_m)]
+        assert seen is not None
+        return [(self._fruit_base(seen, T_base_cam, radius), radius) for radius in self.cfg.depth.plausible_radii_m]
+
+    def _plan_reposition(self, seen: ObservationCheck | None, q: Array, T_base_cam: Array, tolerated: int,
                          measure: bool = False) -> JointMove | None:
         """A joint move to a viewing pose (``limits.reposition``) from which the servo's path gets to the goal
         (rehearsed for each plausible radius, failing for at most ``tolerated`` of them), or None when no
@@ -394,14 +409,18 @@ class Servo:
             self._reach = Reach(True, "", reach.q_goal_rad, reach.drift_rad)
         return chosen
 
-    def _viewing_poses(self, seen: ObservationCheck, q: Array, T_base_cam: Array, q_goal: Array,
+    def _viewing_poses(self, seen: ObservationCheck | None, q: Array, T_base_cam: Array, q_goal: Array,
                        nearby: bool) -> Iterator[Reach]:
         """The candidate viewing poses of ``_plan_reposition``, searched one at a time as they are asked for:
         ``nearby``, from the present pose and the goal pose (and the goal pose backed off), else from seeded
-        starts over the whole joint range."""
+        starts over the whole joint range. The line they look along: through the fruit's places for the smallest and
+        the largest plausible radius, or, once its size is measured, from the camera through its place."""
         lim, length_scale = self.cfg.limits, self.cfg.singularity.length_scale
-        radii = self.cfg.depth.plausible_radii_m
-        near, far = (self._fruit_base(seen, T_base_cam, radius) for radius in (min(radii), max(radii)))
+        places = sorted(self._candidate_places(seen, T_base_cam), key=lambda place: place[1])
+        near, far = places[0][0], places[-1][0]
+        if len(places) == 1:
+            line = near - T_base_cam[:3, 3]
+            far = near + MEASURED_LINE_M * line / np.linalg.norm(line)
         axis = (far - near) / np.linalg.norm(far - near)
         R_goal = (self.arm.T_base_ee(q_goal) @ self.T_ee_cam)[:3, :3]
         rng = np.random.default_rng(0)  # the same candidates for the same sighting: the decision is repeatable
@@ -495,17 +514,45 @@ class Servo:
         return (f"measured at {self.fruit_radius_m * 1000:.0f} mm radius, the fruit is out of reach: {loose.reason} "
                 "(stopped after moving)")
 
-    def _measured_path_blocked(self, q: Array) -> str:
-        """After a move to a viewing pose taken to measure the fruit (``limits.measure_at_view``): why the servo's
-        path from here would not get to the fruit where, and as large as, it is now measured, or ''. The move was
-        made because the path from the viewing pose failed for some of the plausible sizes only."""
-        if not self._view_to_measure:
+    def _path_to_recheck(self, obs: ObservationCheck | None, z_radius_m: float, z_laser_m: float | None) -> bool:
+        """True once, on a pick the reach check let go, in the first cycle with the fruit seen, its size known
+        (``_size_known``) and its place not in doubt: where the filtered laser gives a depth, the image's depth for the
+        measured radius agrees with it within RECHECK_DEPTH_SHARE (a laser filter that took a hit beyond the fruit
+        places it where it is not: on rendered images once 564 mm against the image's 256, the true depth 253)."""
+        if (self._path_rechecked or self._reach is None or not self._reach.reachable or obs is None
+                or not self._size_known()
+                or (z_laser_m is not None and abs(z_radius_m - z_laser_m) > RECHECK_DEPTH_SHARE * z_laser_m)):
+            return False
+        self._path_rechecked = True
+        return True
+
+    def _measured_path_fails(self, q: Array, at_view: bool) -> str:
+        """Once the fruit's size is measured: why the rest of the servo's path from here would not get to the fruit
+        where, and as large as, it is now measured (a rehearsal), or ''. Rehearsed after a move to a viewing pose made
+        to measure the fruit (``at_view``, ``limits.measure_at_view``: the path from there failed for some plausible
+        sizes only), and on every pick with ``limits.recheck_when_measured`` and ``limits.reposition`` (the first
+        sighting's rehearsals were for the plausible sizes, at the places the first sighting put them)."""
+        lim = self.cfg.limits
+        if not (at_view or (lim.recheck_when_measured and lim.reposition)):
             return ""
-        self._view_to_measure = False
         assert self._fruit_base_m is not None
         why = self._rehearse(q, self._fruit_base_m, self.fruit_radius_m)
-        return (f"measured at {self.fruit_radius_m * 1000:.0f} mm radius from the viewing pose, {why} (stopped after "
-                "moving)") if why else ""
+        where = " from the viewing pose" if at_view else ""
+        return f"measured at {self.fruit_radius_m * 1000:.0f} mm radius{where}, {why}" if why else ""
+
+    def _replan(self, t_s: float, q: Array, T_base_cam: Array, record: dict | None = None) -> tuple[Array, Telemetry]:
+        """The rest of the path fails for the fruit as measured (``_replan_why``): brake to rest, then look for a
+        viewing pose from there for the fruit as measured, as at the first sighting (its searches take as long as
+        there, and the arm is not to move on meanwhile), and move to it; none found: blocked, after moving."""
+        why = self._replan_why
+        if np.any(self._qd):
+            return self._brake(t_s, Status.RUNNING, f"{why}: braking to look for a viewing pose", record)
+        self._replan_why = ""
+        self._move = self._plan_reposition(None, q, T_base_cam, 0)
+        if self._move is None:
+            return self._brake(t_s, Status.BLOCKED, f"{why}, and no viewing pose gets there (stopped after moving)",
+                               record)
+        return self._follow_move(t_s)
 
     def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:
         """Run this pick on the arm model first (point engine, ideal sensors, the fruit where it was first
@@ -658,9 +705,14 @@ class Servo:
             why = self._measured_out_of_reach(q)
             if why:
                 return self._brake(t_s, Status.UNREACHABLE, why, record)
-            why = self._measured_path_blocked(q)
+        if self._path_to_recheck(obs, z_radius, z_filtered):
+            at_view, self._view_to_measure = self._view_to_measure, False
+            why = self._measured_path_fails(q, at_view)
+            if why and at_view:
+                return self._brake(t_s, Status.BLOCKED, f"{why} (stopped after moving)", record)
             if why:
-                return self._brake(t_s, Status.BLOCKED, why, record)
+                self._replan_why = why
+                return self._replan(t_s, q, T_base_cam, record)
         if plan.laser_missing and plan.stage is Stage.APPROACH:
             if math.isnan(self._sup.t_laser_missing_since_s):
                 self._sup.t_laser_missing_since_s = t_s
