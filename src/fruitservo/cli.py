@@ -238,8 +238,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if "reachable" in s:
         r, d = s["reachable"], s["share_declared"]
         print(f"declared before moving: unreachable {d['unreachable']:.1%}, blocked {d['blocked']:.1%}; after moving: "
-              f"out of reach once the fruit was measured {s['share_unreachable_after_moving']:.1%}, blocked once measured at "
-              f"a viewing pose {s['share_blocked_after_moving']:.1%}, stopped at a joint "
+              f"out of reach once the fruit was measured {s['share_unreachable_after_moving']:.1%}, blocked once it was "
+              f"measured {s['share_blocked_after_moving']:.1%}, stopped at a joint "
               f"limit {s['share_limit_after_moving']:.1%}")
         e = r["reached_error_mm"]
         print(f"reachable picks {r['picks']}: reached under 3 mm {r['share_reached_under_3mm']:.1%} "
@@ -405,7 +405,6 @@ def cmd_ros2(args: argparse.Namespace) -> int:
 def _board(args: argparse.Namespace) -> Board:
     """The calibration target the options name: ``--charuco`` squares with ``--marker``, else ``--board``."""
     from fruitservo.calibration import Board
-    from fruitservo.experiments.reach_audit import OutcomeAudit
 
     key, text = ("--charuco", args.charuco) if args.charuco else ("--board", args.board)
     try:

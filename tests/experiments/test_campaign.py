@@ -179,9 +179,10 @@ def test_a_camera_that_went_inside_the_fruit_shows_in_the_summary_whatever_its_s
     assert into["picks_inside_fruit"] == 1 and into["trial_of_min"] == 1 and into["min"] == pytest.approx(-4.0)
 
 
-def test_a_pick_blocked_after_its_move_to_a_viewing_pose_is_not_counted_as_declared_before_moving():
-    """``blocked`` is decided before moving, or at a viewing pose once the fruit is measured there
-    (``limits.measure_at_view``): the summary keeps the two apart by whether the arm moved."""
+def test_a_pick_blocked_after_moving_is_not_counted_as_declared_before_moving():
+    """``blocked`` is decided before moving, or after moving once the fruit is measured and its path rehearsed again
+    (``limits.measure_at_view``, ``limits.recheck_when_measured``): the summary keeps the two apart by whether the
+    arm moved."""
     spec = CampaignSpec("wide", "continuous", 2, seed=5, engine="point")
     rows = [run_one(spec, k) for k in range(2)]
     assert all(float(r["motion_time_s"]) > 0.0 for r in rows)

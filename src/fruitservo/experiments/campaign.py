@@ -386,7 +386,7 @@ def _reachable_summary(rows: list[dict]) -> dict:
     """The picks not declared out of reach: how many end reached under 3 mm, their errors (reached ones: median, p95,
     max, mean X and Y), the median error per 5 mm band of true radius; the shares declared unreachable or blocked
     before moving, found out of reach once the fruit's size was measured (after moving), blocked once it was measured
-    at a viewing pose (after moving), and stopped at a joint limit after moving."""
+    (after moving: its path rehearsed again for it as measured failed), and stopped at a joint limit after moving."""
     n = len(rows)
     declared = {s: sum(r["status"] == s and not moved(r) for r in rows) / n for s in BEFORE_MOVING}
     reachable = [r for r in rows if r["status"] != "unreachable"]
