@@ -73,7 +73,7 @@ class Status(enum.StrEnum):
     LIMIT = "limit"  # a joint, or the camera nearing the fruit, cannot stop inside its margin
     TIMEOUT = "timeout"
     UNREACHABLE = "unreachable"  # decided before moving: no allowed pose puts the camera at the goal
-    BLOCKED = "blocked"  # the goal is in reach, the servo's path to it is not (before moving, or once measured at a view)
+    BLOCKED = "blocked"  # the goal is in reach, the path to it is not (before moving, or once the fruit is measured)
 
 
 @dataclass(frozen=True, slots=True)
@@ -325,7 +325,7 @@ class Servo:
         the straight path fails for every plausible radius and so does every viewing pose for all but one,
         ``limits.measure_at_view`` moves to the viewing pose whose path fails for fewest (the fruit straight
         ahead, where the laser measures its size at once) and the pick is rehearsed again there for the
-        measured fruit (``_measured_path_blocked``)."""
+        measured fruit (``_measured_path_fails``)."""
         try:
             self._reach = self._decide_reach(seen, q, T_base_cam)
         except np.linalg.LinAlgError as exc:  # a numerical failure must not end the process

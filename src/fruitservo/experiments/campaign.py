@@ -375,6 +375,7 @@ def _resumable_rows(spec: CampaignSpec, out_dir: Path, meta: dict) -> tuple[list
 
 BEFORE_MOVING = ("unreachable", "blocked")  # statuses the servo decides before the arm moves
 RADIUS_BAND_MM = 5.0
+REACHED_WITHIN_MM = 3.0  # a reachable pick counts as done when reached with an error under this
 
 
 def moved(row: dict) -> bool:
@@ -398,10 +399,11 @@ def _reachable_summary(rows: list[dict]) -> dict:
     if not reached:
         return out
     e = np.array([float(r["error_mm"]) for r in reached])
+    within = int(np.sum(e < REACHED_WITHIN_MM))
     out["reachable"] = {
         "picks": len(reachable), "attempted": len(attempted),
-        "share_reached_under_3mm": float(sum(float(r["error_mm"]) < 3.0 for r in reached) / max(1, len(reachable))),
-        "share_of_attempted_reached_under_3mm": float(sum(float(r["error_mm"]) < 3.0 for r in reached) / max(1, len(attempted))),
+        "share_reached_under_3mm": float(within / max(1, len(reachable))),
+        "share_of_attempted_reached_under_3mm": float(within / max(1, len(attempted))),
         "reached_error_mm": {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "max": float(e.max()),
                              "mean_x": float(np.mean([float(r["error_x_mm"]) for r in reached])),
                              "mean_y": float(np.mean([float(r["error_y_mm"]) for r in reached]))},

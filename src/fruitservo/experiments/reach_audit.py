@@ -67,10 +67,14 @@ class OutcomeAudit:
     """A campaign table graded against the independent search: which picks it finds reachable, and how they ended."""
 
     picks: int
-    reachable: int                 # reached, or not reached with a goal pose the search finds for the true fruit
     reached_under_3mm: int
     failed_reachable: tuple[tuple[int, str], ...]     # (trial, status): not reached, the true goal reachable
     failed_out_of_reach: tuple[tuple[int, str], ...]  # (trial, status): not reached, no goal pose found either
+
+    @property
+    def reachable(self) -> int:
+        """The picks reached, or not reached with a goal pose the search finds for the true fruit."""
+        return self.picks - len(self.failed_out_of_reach)
 
     @property
     def share_reached_under_3mm(self) -> float:
@@ -81,23 +85,22 @@ class OutcomeAudit:
 def audit_outcomes(rows: list[dict], arm: Arm, cfg: FruitservoConfig, seed: int = 0) -> OutcomeAudit:
     """Every pick of a table that was not reached searched again for a goal pose of the true fruit; a reached
     pick is reachable by what it did."""
+    from fruitservo.experiments.campaign import REACHED_WITHIN_MM
     from fruitservo.sim.scenarios import point_scenario
 
     rng = np.random.default_rng(seed)
-    reachable, under = 0, 0
+    under = 0
     failed: list[tuple[int, str]] = []
     out: list[tuple[int, str]] = []
     for row in rows:
         if row["status"] == "reached":
-            reachable += 1
-            under += float(row["error_mm"]) < 3.0
+            under += float(row["error_mm"]) < REACHED_WITHIN_MM
             continue
         scenario = point_scenario(str(row.get("scenario", "wide")), arm, cfg, int(row["seed"]), randomize=True)
         radius = scenario.fruit_radius_m
         found = _independent_goal_exists(arm, cfg, scenario.q0_rad, scenario.fruit_world_m, radius, (radius,), rng)
-        reachable += found
         (failed if found else out).append((int(row["trial"]), str(row["status"])))
-    return OutcomeAudit(len(rows), reachable, under, tuple(failed), tuple(out))
+    return OutcomeAudit(len(rows), under, tuple(failed), tuple(out))
 
 
 def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fruit_base: np.ndarray,
