@@ -255,7 +255,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if "nearest_surface_mm" in s:
         n = s["nearest_surface_mm"]
         print(f"camera's nearest approach to the fruit's surface: {n['min']:.1f} mm (trial {n['trial_of_min']}); "
-              f"picks in which it went inside the fruit: {n['picks_inside_fruit']}")
+              f"picks in which it went inside the fruit: {n['picks_inside_fruit']}"
+              + (f"; in which a link of the arm did: {s['picks_link_in_fruit']}" if "picks_link_in_fruit" in s else ""))
     print(f"{s['trials_run_now']} trials run now in {s['wall_time_s']:.1f} s ({s['workers']} workers); table {result.table_path}")
     return 0
 
@@ -292,7 +293,7 @@ def _print_outcome_audit(result: OutcomeAudit) -> int:
         return ", ".join(f"{status} {n}" for status, n in sorted(by_status.items())) + (
             f" (trials {', '.join(str(t) for t, _ in picks)})" if picks else "none")
 
-    print(f"{result.picks} picks; reachable by the independent search of the true fruit (or reached): "
+    print(f"{result.picks} picks; reachable by the independent search of the true fruit (or reached clear of it): "
           f"{result.reachable}; of those reached under 3 mm: {result.reached_under_3mm} "
           f"({result.share_reached_under_3mm:.1%})")
     print(f"not reached, though the true fruit's goal is reachable: {listed(result.failed_reachable)}")

@@ -9,8 +9,9 @@ import numpy as np
 from fruitservo.config import FruitservoConfig
 from fruitservo.control.servo import Status
 from fruitservo.control.stages import Stage
-from fruitservo.geometry import matrix_to_rpy
+from fruitservo.geometry import Array, matrix_to_rpy, transform_point
 from fruitservo.loop import TrialRecord
+from fruitservo.robot.arm import Arm
 
 SUCCESS_ERROR_M = 0.005  # a pick counts as a success when it reached z* with a combined error under this
 SAFETY_STOP = "safety stop"  # a trial's status when the arm's safety layer latched a stop before the servo ended
@@ -117,3 +118,16 @@ def summarize(record: TrialRecord, cfg: FruitservoConfig) -> TrialSummary:
         cycles=len(tel), radius_est_mm=last.radius_m * 1000.0, radius_sigma_mm=last.radius_sigma_m * 1000.0,
         nearest_mm=nearest * 1000.0,
     )
+
+
+def link_in_fruit(arm: Arm, T_ee_cam: Array, record: TrialRecord, radius_m: float) -> str:
+    """The first of the arm's links whose collision geometry went into the fruit (its true centre at each recorded
+    cycle, ``radius_m``) over the trial, or '': the point engine lets a link pass through the fruit as it lets the
+    camera (``TrialSummary.nearest_mm``), and a link sweeping through it on a joint move is as much a collision."""
+    for q, fruit_cam in zip(record.q_rad, record.fruit_cam_m):
+        T_base_cam = arm.T_base_ee(q) @ T_ee_cam
+        link = arm.link_inside(q, [(transform_point(T_base_cam, fruit_cam), radius_m)])
+        if link is not None:
+            return link
+    return ""
+

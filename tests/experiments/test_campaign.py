@@ -169,7 +169,8 @@ def test_a_sigkilled_two_worker_campaign_leaves_no_process_behind(tmp_path):
 
 def test_a_camera_that_went_inside_the_fruit_shows_in_the_summary_whatever_its_status():
     """The campaign's summary counts the picks whose camera came nearer the fruit's centre than its true radius, and
-    names the trial that came nearest the surface; a pick that ran into the fruit and then stopped is found there."""
+    names the trial that came nearest the surface; a pick that ran into the fruit and then stopped is found there. It
+    counts the picks in which one of the arm's links went into the fruit as well."""
     spec = CampaignSpec("wide", "continuous", 3, seed=5, engine="point")
     rows = [run_one(spec, k) for k in range(3)]
     clear = summarize_table(rows)["nearest_surface_mm"]
@@ -177,6 +178,9 @@ def test_a_camera_that_went_inside_the_fruit_shows_in_the_summary_whatever_its_s
     rows[1] = rows[1] | {"nearest_mm": rows[1]["fruit_radius_m"] * 1000.0 - 4.0}  # as two picks did before 502dd94
     into = summarize_table(rows)["nearest_surface_mm"]
     assert into["picks_inside_fruit"] == 1 and into["trial_of_min"] == 1 and into["min"] == pytest.approx(-4.0)
+    assert summarize_table(rows)["picks_link_in_fruit"] == 0 and all(r["link_in_fruit"] == "" for r in rows)
+    rows[2] = rows[2] | {"link_in_fruit": "link2"}  # a link swept through it on the way to a viewing pose
+    assert summarize_table(rows)["picks_link_in_fruit"] == 1
 
 
 def test_a_pick_blocked_after_moving_is_not_counted_as_declared_before_moving():

@@ -34,6 +34,10 @@ def test_the_outcome_audit_counts_a_failed_pick_by_whether_its_true_goal_exists_
     assert (result.reachable, result.reached_under_3mm) == (3, 1)  # a pick reached 3.4 mm off is reachable, not a hit
     assert result.share_reached_under_3mm == 1 / 3
 
+    through = _row(IN_REACH, "reached", 0.4) | {"link_in_fruit": "link2"}  # the upper arm through the fruit on the way
+    assert audit_outcomes([through], arm, cfg).failed_reachable == ((IN_REACH, "reached with a link through the fruit"),)
+    assert audit_outcomes([through | {"link_in_fruit": ""}], arm, cfg).reached_under_3mm == 1
+
 
 def test_reach_audit_outcomes_prints_the_graded_campaign(tmp_path, capsys):
     from fruitservo.cli import main

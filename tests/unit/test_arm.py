@@ -194,3 +194,46 @@ def test_the_bounding_sphere_check_never_skips_a_link_the_sight_line_crosses(jak
 
 def test_an_arm_without_collision_geometry_blocks_nothing(ur5e):
     assert ur5e.sight_blocked(np.zeros(6), [0.0, 0.0, 0.0], [2.0, 2.0, 2.0]) is None  # straight through the arm
+
+
+@pytest.mark.parametrize("gap_m, inside", [(-0.001, True), (0.001, False)])
+def test_a_sphere_touching_a_link_side_is_found_inside_and_one_a_millimetre_off_is_not(jaka, gap_m, inside):
+    """A fruit-sized sphere beside the middle of the upper arm's cylinder (link2: radius 45 mm in the URDF), reaching
+    1 mm into it or keeping 1 mm off it."""
+    q = np.deg2rad(PAPER_START_Q_DEG)
+    import pinocchio as pin
+
+    pin.updateGeometryPlacements(jaka._model, jaka._data, jaka._geometry, jaka._geometry_data, q)
+    k = next(k for k, obj in enumerate(jaka._geometry.geometryObjects)
+             if jaka._model.frames[obj.parentFrame].name == "link2")
+    placement, radius = jaka._geometry_data.oMg[k], 0.040
+    side = placement.rotation @ np.array([1.0, 0.0, 0.0])  # across the cylinder's axis (its z)
+    centre = placement.translation + (0.045 + radius + gap_m) * side
+    assert (jaka.link_inside(q, [(centre, radius)]) == "link2") is inside
+    assert jaka.link_inside(q, [(centre + 1.0, radius)]) is None  # a metre off: nothing
+
+
+def test_an_arm_without_collision_geometry_has_no_link_inside_any_sphere(ur5e):
+    assert ur5e.link_inside(np.zeros(6), [(np.zeros(3), 10.0)]) is None
+
+
+def test_a_trial_record_whose_fruit_a_link_passes_through_names_that_link(jaka):
+    """``metrics.link_in_fruit`` over a recorded trial: the fruit (true centre in the camera frame at each cycle) put
+    where link2 stands at the second cycle is found inside it; left where the camera sees it, nothing is."""
+    from fruitservo.config import FruitservoConfig
+    from fruitservo.geometry import invert_T
+    from fruitservo.loop import TrialRecord
+    from fruitservo.metrics import link_in_fruit
+
+    T_ee_cam = FruitservoConfig().hand_eye.T_ee_cam
+    q0 = np.deg2rad(PAPER_START_Q_DEG)
+    q1 = q0 + 0.1
+    import pinocchio as pin
+
+    pin.updateGeometryPlacements(jaka._model, jaka._data, jaka._geometry, jaka._geometry_data, q1)
+    link2 = next(jaka._geometry_data.oMg[k].translation.copy() for k, obj in enumerate(jaka._geometry.geometryObjects)
+                 if jaka._model.frames[obj.parentFrame].name == "link2")
+    ahead = np.array([0.0, 0.0, 0.3])
+    inside = invert_T(jaka.T_base_ee(q1) @ T_ee_cam)[:3] @ np.append(link2, 1.0)
+    assert link_in_fruit(jaka, T_ee_cam, TrialRecord(fruit_cam_m=[ahead, inside], q_rad=[q0, q1]), 0.04) == "link2"
+    assert link_in_fruit(jaka, T_ee_cam, TrialRecord(fruit_cam_m=[ahead, ahead], q_rad=[q0, q1]), 0.04) == ""

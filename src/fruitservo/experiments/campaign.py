@@ -48,7 +48,7 @@ RESULT_COLUMNS = (
     "status", "detail", "success", "motion_time_s", "alignment_time_s", "approach_time_s",
     "error_x_mm", "error_y_mm", "error_z_mm", "error_mm", "drift_roll_rad", "drift_pitch_rad", "drift_yaw_rad",
     "peak_joint_speed_rad_s", "peak_joint_accel_rad_s2", "peak_joint_jerk_rad_s3", "peak_camera_speed_m_s", "min_sigma", "cycles", "radius_est_mm", "radius_sigma_mm",
-    "nearest_mm",
+    "nearest_mm", "link_in_fruit",
 )
 TREE = "tree"  # the harvest scenario: one trial is one whole tree
 CHECK_COLUMN = "row_crc32"  # last column: CRC-32 of the row's other cells as written
@@ -113,7 +113,7 @@ def _arm(name: str):  # one model per worker process
 def run_one(spec: CampaignSpec, index: int, trees_dir: str | None = None) -> dict:
     """Run trial ``index`` of a campaign and return its table row (plain values only); a tree's run folder goes
     under ``trees_dir`` when one is given."""
-    from fruitservo.metrics import summarize
+    from fruitservo.metrics import link_in_fruit, summarize
     from fruitservo.runs import pick_trial
     from fruitservo.sim.scenarios import point_scenario, sim_scenario
 
@@ -128,6 +128,7 @@ def run_one(spec: CampaignSpec, index: int, trees_dir: str | None = None) -> dic
     scenario = make(spec.scenario, arm, cfg, seed, randomize=True)
     record = pick_trial(arm, cfg, scenario)
     summary = summarize(record, cfg).as_dict()
+    summary["link_in_fruit"] = link_in_fruit(arm, cfg.hand_eye.T_ee_cam, record, scenario.draws["fruit_radius_m"])
     row = {"trial": index, "seed": seed}
     row |= {k: float(v) for k, v in sorted(scenario.draws.items())}
     row |= {k: summary[k] for k in RESULT_COLUMNS}
@@ -477,6 +478,8 @@ def summarize_table(rows: list[dict]) -> dict:
         clearance = column("nearest_mm") - column("fruit_radius_m") * 1000.0
         out["nearest_surface_mm"] = {"min": float(clearance.min()), "trial_of_min": int(rows[int(clearance.argmin())]["trial"]),
                                      "picks_inside_fruit": int((clearance < 0.0).sum())}
+    if "link_in_fruit" in rows[0]:  # likewise
+        out["picks_link_in_fruit"] = sum(bool(r["link_in_fruit"]) for r in rows)
     if "peak_joint_jerk_rad_s3" in rows[0]:
         out["peaks"] = {k: float(column(k).max()) for k in ("peak_joint_speed_rad_s", "peak_joint_accel_rad_s2",
                                                            "peak_joint_jerk_rad_s3", "peak_camera_speed_m_s")}

@@ -6,14 +6,16 @@ another method: SciPy's bounded trust-region least squares over the joint angles
 pose and many random starts inside the limits, on residuals that hold the fruit at (0, 0, z*) in
 the camera frame and penalise orientation drift beyond the allowed bound. The allowed set is the
 servo's: joints ``limits.reach_margin_rad`` inside their limits, drift at most
-``limits.reach_drift_rad``, smallest singular value at least ``limits.reach_min_sigma``, for any
+``limits.reach_drift_rad``, smallest singular value at least ``limits.reach_min_sigma``, none of the arm's links
+(by their collision geometry) inside the fruit, for any
 fruit radius the prior admits (r_a -+ 2 sigma moves the goal along the line of sight) for a pick refused before
 moving; for one refused after moving (the servo measured the fruit's size on the way and found it out of reach), for
 the true radius.
 
 ``audit_outcomes`` grades a whole table against that search instead of against the servo's own
 decisions: a pick counts as reachable when it was reached or when the search finds a goal pose for
-the true fruit (its true radius, its true place), whatever status the servo gave it. A campaign's
+the true fruit (its true radius, its true place), whatever status the servo gave it; a pick reached with one of the
+arm's links through the fruit on the way (the table's ``link_in_fruit``) counts as not reached. A campaign's
 summary takes the servo's word for which picks are out of reach (``unreachable``) and counts every
 ``blocked`` pick as a failure; this grading does neither.
 """
@@ -93,13 +95,14 @@ def audit_outcomes(rows: list[dict], arm: Arm, cfg: FruitservoConfig, seed: int 
     failed: list[tuple[int, str]] = []
     out: list[tuple[int, str]] = []
     for row in rows:
-        if row["status"] == "reached":
+        if row["status"] == "reached" and not row.get("link_in_fruit"):
             under += float(row["error_mm"]) < REACHED_WITHIN_MM
             continue
         scenario = point_scenario(str(row.get("scenario", "wide")), arm, cfg, int(row["seed"]), randomize=True)
         radius = scenario.fruit_radius_m
         found = _independent_goal_exists(arm, cfg, scenario.q0_rad, scenario.fruit_world_m, radius, (radius,), rng)
-        (failed if found else out).append((int(row["trial"]), str(row["status"])))
+        status = "reached with a link through the fruit" if row["status"] == "reached" else str(row["status"])
+        (failed if found else out).append((int(row["trial"]), status))
     return OutcomeAudit(len(rows), under, tuple(failed), tuple(out))
 
 
@@ -130,7 +133,8 @@ def _independent_goal_exists(arm: Arm, cfg: FruitservoConfig, q0: np.ndarray, fr
             sol = least_squares(residual, start, bounds=(lo, hi), args=(target,), xtol=1e-10, ftol=1e-10, max_nfev=400)
             r = residual(sol.x, target)
             if (np.linalg.norm(r[:3]) < AUDIT_TOLERANCE_M and r[3] == 0.0
-                    and camera_sigma_min(arm, T_ee_cam[:3, 3], sol.x, cfg.singularity.length_scale) >= lim.reach_min_sigma):
+                    and camera_sigma_min(arm, T_ee_cam[:3, 3], sol.x, cfg.singularity.length_scale) >= lim.reach_min_sigma
+                    and arm.link_inside(sol.x, [(target, radius)]) is None):
                 return True
     return False
 

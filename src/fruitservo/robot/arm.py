@@ -141,6 +141,26 @@ class Arm:
                 return str(self._model.frames[obj.parentFrame].name)
         return None
 
+    def link_inside(self, q_rad: Array, spheres: list[tuple[Array, float]]) -> str | None:
+        """The name of the first link whose collision geometry at ``q_rad`` reaches inside one of ``spheres``
+        ((centre, base frame, m; radius, m)), or ``None`` when every link keeps out of all of them."""
+        if not self._geometry.ngeoms:
+            return None
+        pin.updateGeometryPlacements(self._model, self._data, self._geometry, self._geometry_data,
+                                     np.asarray(q_rad, dtype=float))
+        for centre, radius in spheres:
+            cx, cy, cz = np.asarray(centre, dtype=float).tolist()
+            for k, placement in enumerate(self._geometry_placements):
+                px, py, pz = placement.translation.tolist()
+                if (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2 > (math.sqrt(self._geometry_bound_sq[k]) + radius) ** 2:
+                    continue  # the link's bounding sphere keeps out of this one
+                obj, result = self._geometry.geometryObjects[k], coal.CollisionResult()
+                if coal.collide(coal.Sphere(radius), coal.Transform3s(np.eye(3), np.array([cx, cy, cz])), obj.geometry,
+                                coal.Transform3s(placement.rotation, placement.translation), coal.CollisionRequest(),
+                                result):
+                    return str(self._model.frames[obj.parentFrame].name)
+        return None
+
     def _links_near(self, a: list[float], z: list[float], length: float) -> list[int]:
         """The links (geometry indices, in order) whose bounding sphere the segment from ``a`` along the unit vector
         ``z`` for ``length`` m meets: the cheap first test of ``sight_blocked`` (plain floats: six links, where numpy's

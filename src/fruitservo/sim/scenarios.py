@@ -56,7 +56,7 @@ WIDE_MIN_MARGIN_RAD = 0.3
 # The fruit: depth uniform over 200-550 mm (where the detector finds apples, out to the reach of a
 # picking arm's camera); radius normal around 42 mm, sd 5 mm, within 30-55 mm (apples of 60-110 mm
 # diameter, the spread of dessert varieties from small Gala to large Honeycrisp); its outline
-# anywhere in the image with WIDE_EDGE_PX to spare, and above the ground.
+# anywhere in the image with WIDE_EDGE_PX to spare, above the ground, not hidden by the arm's links and clear of them.
 WIDE_DEPTH_M = (0.20, 0.55)
 WIDE_MIN_FRUIT_HEIGHT_M = 0.15  # apples hang above the ground: a draw below this is drawn again
 WIDE_RADIUS_M = (0.042, 0.005, 0.030, 0.055)  # mean, sd, lowest, highest
@@ -107,7 +107,8 @@ def _pick(name: str, valid: tuple[str, ...], arm: Arm, cfg: FruitservoConfig, rn
                 fruit_cam, radius, draws = _wide_fruit(cfg, rng)
                 fruit = transform_point(T_world_cam, fruit_cam)
                 if (fruit[2] >= WIDE_MIN_FRUIT_HEIGHT_M + radius
-                        and not arm.hides(q0, T_world_cam[:3, 3], fruit, radius)):
+                        and not arm.hides(q0, T_world_cam[:3, 3], fruit, radius)
+                        and arm.link_inside(q0, [(fruit, radius)]) is None):  # nor where the arm's links stand
                     return q0, fruit_cam, radius, draws | {f"q0_{k + 1}_rad": float(x) for k, x in enumerate(q0)}
         raise RuntimeError("no wide pick with the fruit above the ground and in view in 1,000 start poses")
     q0, fruit_cam = _start(name, valid, arm, cfg)
