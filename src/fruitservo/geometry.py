@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -80,6 +81,15 @@ def distance_to_segment(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> float:
     return float(np.linalg.norm(p - (a + t * ab)))
 
 
+def distance_to_path(p: ArrayLike, path: ArrayLike) -> float:
+    """Distance from the point ``p`` to the polyline through the rows of ``path`` (N x d, N >= 1; the points' unit)."""
+    p, path = np.asarray(p, dtype=float), np.atleast_2d(np.asarray(path, dtype=float))
+    if len(path) == 1:
+        return float(np.linalg.norm(p - path[0]))
+    a, ab = path[:-1], np.diff(path, axis=0)
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
+
 
 
 def rot_about(axis: ArrayLike, angle_rad: float) -> Array:
@@ -87,3 +97,15 @@ def rot_about(axis: ArrayLike, angle_rad: float) -> Array:
     import pinocchio as pin
 
     return np.asarray(pin.exp3(np.asarray(axis, dtype=float) * angle_rad))
+
+
+def tilted_about(axis: ArrayLike, tilt_rad: float, azimuths: int) -> list[Array]:
+    """Rotations that tilt the unit vector ``axis`` by ``tilt_rad`` towards each of ``azimuths`` directions spread
+    evenly around it (each about an axis at right angles to it)."""
+    a = np.asarray(axis, dtype=float)
+    u = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    return [rot_about(math.cos(phi) * u + math.sin(phi) * v, tilt_rad)
+            for phi in np.linspace(0.0, 2.0 * math.pi, azimuths, endpoint=False)]
+

@@ -11,6 +11,7 @@ from fruitservo.control.dls import dls_joint_velocity, limit_joint_velocity
 from fruitservo.control.ibvs import interaction_matrix
 from fruitservo.control.servo import DT_RANGE, FruitObservation, Servo
 from fruitservo.estimation.kalman import DepthBelief, predict, update
+from fruitservo.geometry import distance_to_path
 from fruitservo.robot.arm import load_arm
 
 ARM = load_arm("jaka_zu3")
@@ -96,3 +97,16 @@ def test_kalman_variance_stays_positive(steps):
         if z is not None:
             belief, _ = update(belief, z, 1e-3, 5.0)
         assert belief.var_m2 > 0 and math.isfinite(belief.z_m)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3), min_size=1, max_size=6),
+       st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3))
+def test_distance_to_a_path_is_that_to_its_nearest_point(path, point):
+    """Against the path sampled densely (2001 points a segment): never farther than the nearest sample, and no nearer
+    than it less the samples' spacing."""
+    path, p = np.array(path), np.array(point)
+    dense = np.vstack([path[:1]] + [a + np.linspace(0.0, 1.0, 2001)[:, None] * (b - a) for a, b in zip(path, path[1:])])
+    sampled = float(np.min(np.linalg.norm(dense - p, axis=1)))
+    spacing = max([float(np.linalg.norm(b - a)) / 2000 for a, b in zip(path, path[1:])], default=0.0)
+    assert sampled - spacing - 1e-12 <= distance_to_path(p, path) <= sampled + 1e-12

@@ -218,8 +218,9 @@ def test_a_trials_nearest_approach_is_the_cameras_least_distance_to_the_fruit(ja
     assert scenario.fruit_radius_m * 1000.0 < nearest_m * 1000.0 < FAST.control.z_star_m * 1000.0
 
 
-OUTLINE_SEED = 1915126788  # a wide pick of a 50 mm fruit, 160 px off-centre, whose lateral alignment fell behind the
-# approach: the fruit overfilled the image before the laser's spot reached it, and was lost
+OUTLINE_SEED = 3576138530  # a wide pick of a 52 mm fruit, far off-centre, 62 cycles with the laser's spot off it (the
+# first seed chosen, 1915126788, a pick whose fruit overfilled the image before the laser's spot reached it and was lost,
+# now goes to a viewing pose first: its forearm had passed through the fruit)
 
 
 def test_fast_keeps_the_whole_fruit_in_view_until_the_laser_can_reach_it(jaka):

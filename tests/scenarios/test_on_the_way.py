@@ -1,6 +1,7 @@
 """What the servo learns on the way, and acts on: a fruit the arm's own links hide is followed to where it was last
 seen (the arm model tells it what hides the fruit) and seen again past the link, rather than stopped for as a lost
-view; a fruit whose measured size puts it out of reach is refused then, before the arm reaches the edge of its reach."""
+view; a fruit whose measured size puts it out of reach is refused then, before the arm reaches the edge of its reach
+(the arm brought to rest first for the search)."""
 
 import numpy as np
 import pytest
@@ -11,8 +12,9 @@ from fruitservo.loop import run_trial
 from fruitservo.sim.scenarios import point_scenario
 
 CFG = FruitservoConfig()
-# wide picks whose straight path crosses the upper arm (link2) or the forearm (link3) between camera and fruit
-HIDDEN_SEEDS = (2218153353, 1205035877, 2628861556)
+# wide picks whose straight path crosses the upper arm (link2) or the forearm (link3) between camera and fruit (a third,
+# 1205035877, ran link2 through the fruit behind it and now goes to a viewing pose first)
+HIDDEN_SEEDS = (2218153353, 180735306)
 
 
 def _run(arm, cfg, seed):
@@ -23,12 +25,16 @@ def _run(arm, cfg, seed):
 
 @pytest.mark.parametrize("seed", HIDDEN_SEEDS)
 def test_a_fruit_hidden_by_the_arm_on_the_way_is_still_reached(jaka, seed):
+    from fruitservo.metrics import link_in_fruit
+
+    scenario = point_scenario("wide", jaka, CFG, seed, randomize=True)
     servo, record = _run(jaka, CFG, seed)
     hidden = [t for t in record.telemetry if t.detail.startswith("hidden by the arm")]
     assert hidden, "this pick no longer passes behind the arm: choose another seed"
     assert servo.status is Status.REACHED, record.telemetry[-1].detail
     assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
     assert all(np.all(np.isfinite(t.qd_rad_s)) for t in record.telemetry)
+    assert link_in_fruit(jaka, CFG.hand_eye.T_ee_cam, record, scenario.fruit_radius_m) == ""  # past the link, not through
 
     off = from_dict({"limits": {"hidden_by_arm_s": 0.0}}, CFG)  # the same pick, the gap taken as a lost view
     servo, _ = _run(jaka, off, seed)
@@ -73,6 +79,10 @@ def test_a_fruit_measured_out_of_reach_is_refused_once_its_size_is_known(jaka, s
     assert "measured at" in record.telemetry[-1].detail
     moving = [t for t in record.telemetry if np.any(t.qd_rad_s)]
     assert moving  # decided on the way, not before
+    # and at rest: the search from every start takes many control periods, too long for a cycle of a moving arm
+    decided = next(k for k, t in enumerate(record.telemetry) if t.status is Status.UNREACHABLE)
+    assert not np.any(record.telemetry[decided - 1].qd_rad_s)
+    assert any(t.detail.endswith("braking to search for it at rest") for t in record.telemetry[:decided])
     assert min(t.sigma_min for t in record.telemetry if np.isfinite(t.sigma_min)) >= lim.reach_min_sigma
     assert not np.any(record.telemetry[-1].qd_rad_s)
 

@@ -160,14 +160,13 @@ def test_a_rehearsal_that_does_not_arrive_in_time_counts_as_a_path_that_fails(ja
     assert "would not get there" in why and "no arrival within 1 s" in why
 
 
-MEASURED_AT_VIEW_TRIAL = 355  # a wide pick (campaign seed 0) of a 30 mm fruit whose paths fail for most plausible sizes
+MEASURED_AT_VIEW_TRIAL = 355  # a wide pick (campaign seed 0) whose paths fail for most plausible sizes
 
 
 def test_a_pick_blocked_for_most_plausible_sizes_moves_to_measure_the_fruit_and_is_reached(jaka):
-    """The straight path fails for every plausible radius of this small fruit and every viewing pose's path for two
-    of the three: before ``limits.measure_at_view`` the pick was blocked. Now the servo moves to the viewing pose
-    whose path fails for fewest, measures the fruit there (30 mm: nearer than any plausible place), rehearses again
-    for the fruit as measured, and goes on to reach it."""
+    """The straight path fails for every plausible radius of this fruit and every viewing pose's path for all but one:
+    without ``limits.measure_at_view`` the pick is blocked. With it the servo moves to the viewing pose whose path
+    fails for fewest, measures the fruit there, rehearses again for the fruit as measured, and goes on to reach it."""
     from fruitservo.experiments.campaign import trial_seed
 
     seed = trial_seed(0, MEASURED_AT_VIEW_TRIAL)
@@ -183,25 +182,32 @@ def test_a_pick_blocked_for_most_plausible_sizes_moves_to_measure_the_fruit_and_
     assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
 
 
-MEASURED_BLOCKED_TRIAL = 888  # a wide pick (campaign seed 0, fast) whose path fails even for the fruit as measured
+MEASURED_AGAIN_TRIAL = 888  # a wide pick (campaign seed 0, fast) whose path fails for the fruit as measured at the view
 
 
-def test_a_pick_moved_to_measure_the_fruit_stops_blocked_at_rest_when_its_path_fails_for_the_measured_fruit(jaka):
-    """The other outcome of ``limits.measure_at_view``: at the viewing pose the fruit is measured (37 mm here), the
-    rehearsal from there fails for it as well, and the servo brakes to rest with the reason, after the move."""
+def test_a_pick_moved_to_measure_the_fruit_whose_path_fails_from_there_moves_on_to_another_viewing_pose(jaka):
+    """The other outcome of ``limits.measure_at_view``: at the viewing pose the fruit is measured (37 mm here) and the
+    rehearsal from there fails for it as well. The servo brakes to rest and searches again from there for the fruit
+    as measured (lines tilted off its line of sight among the candidates): a second joint move, and the fruit is
+    reached (it used to stop there, blocked)."""
     from fruitservo.experiments.campaign import trial_seed
+    from fruitservo.metrics import link_in_fruit
 
     fast = from_dict({"control": {"method": "fast"}}, CFG)
-    servo, record, scenario = _run(jaka, fast, trial_seed(0, MEASURED_BLOCKED_TRIAL))
-    assert servo.status is Status.BLOCKED
-    assert record.telemetry[-1].detail.startswith("measured at 37 mm radius from the viewing pose, the path")
-    assert Stage.REPOSITION in [t.stage for t in record.telemetry]
-    assert np.linalg.norm(record.q_rad[-1] - scenario.q0_rad) > 0.1  # it moved
-    assert np.all(np.abs(record.telemetry[-1].qd_rad_s) < 1e-9)  # and ends at rest
+    servo, record, scenario = _run(jaka, fast, trial_seed(0, MEASURED_AGAIN_TRIAL))
+    stages = [t.stage for t in record.telemetry]
+    moves = sum(1 for a, b in zip([None, *stages], stages) if b is Stage.REPOSITION and a is not Stage.REPOSITION)
+    assert stages[0] is Stage.REPOSITION and moves == 2
+    second = next(k for k in range(1, len(stages)) if stages[k] is Stage.REPOSITION and stages[k - 1] is not Stage.REPOSITION)
+    assert not np.any(record.telemetry[second - 1].qd_rad_s)  # searched at rest
+    assert servo.status is Status.REACHED, record.telemetry[-1].detail
+    assert abs(servo.fruit_radius_m - scenario.fruit_radius_m) < 0.001
+    assert link_in_fruit(jaka, T_EE_CAM, record, scenario.fruit_radius_m) == ""
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003
 
 
 RECHECKED_TRIAL = 443  # a wide pick (campaign seed 0) whose rest of path, rehearsed once the fruit is measured, fails
-RECHECKED_BLOCKED_TRIAL = 795  # one whose rest of path fails for the fruit as measured, with no viewing pose to go to
+RECHECKED_BLOCKED_TRIAL = 909  # one whose rest of path fails for the fruit as measured, with no viewing pose to go to
 
 
 def test_a_pick_whose_path_fails_for_the_fruit_as_measured_brakes_moves_to_a_viewing_pose_and_is_reached(jaka):
@@ -234,3 +240,40 @@ def test_a_pick_whose_path_fails_for_the_fruit_as_measured_and_no_viewing_pose_h
     assert record.telemetry[-1].detail.endswith("and no viewing pose gets there (stopped after moving)")
     assert np.linalg.norm(record.q_rad[-1] - scenario.q0_rad) > 0.1
     assert np.all(np.abs(record.telemetry[-1].qd_rad_s) < 1e-9)
+
+
+# wide picks whose joint move to a viewing pose swept the upper arm (link2) through the fruit, and then reached it (the
+# point engine lets a link pass through the fruit; an orchard does not): one is now blocked, one reached another way
+SWEPT_SEEDS = (2317383871, 2240185022)
+
+
+@pytest.mark.parametrize("seed", SWEPT_SEEDS)
+def test_no_joint_move_to_a_viewing_pose_takes_the_arm_through_the_fruit(jaka, seed):
+    from fruitservo.metrics import link_in_fruit
+
+    servo, record, scenario = _run(jaka, CFG, seed)
+    assert link_in_fruit(jaka, T_EE_CAM, record, scenario.fruit_radius_m) == ""
+    clearance = min(np.linalg.norm(p) for p in record.fruit_cam_m) - scenario.fruit_radius_m
+    assert clearance > 0.0  # nor the camera
+    assert servo.status in (Status.REACHED, Status.BLOCKED), record.telemetry[-1].detail
+    if servo.status is Status.BLOCKED:  # no other move would do: refused at rest, before moving
+        assert np.array_equal(record.q_rad[-1], scenario.q0_rad)
+
+
+LINK_ON_THE_WAY_SEED = 1793894966  # a wide pick whose servo path, once the fruit is measured, runs link2 into it
+
+
+def test_a_pick_whose_path_would_take_a_link_into_the_fruit_brakes_moves_to_a_viewing_pose_and_is_reached(jaka):
+    """A folded arm's upper arm can stand where the fruit is while the camera sits at z* in front of it: the pick was
+    reached with link2 through the fruit. The rehearsal for the fruit as measured now finds it, and the servo brakes,
+    moves to a viewing pose and reaches the fruit with every link clear of it."""
+    from fruitservo.metrics import link_in_fruit
+
+    servo, record, scenario = _run(jaka, CFG, LINK_ON_THE_WAY_SEED)
+    details = [t.detail for t in record.telemetry]
+    braking = next(k for k, d in enumerate(details) if d.endswith("braking to look for a viewing pose"))
+    assert "would take link2 into the fruit" in details[braking]
+    assert Stage.REPOSITION in [t.stage for t in record.telemetry[braking:]]
+    assert servo.status is Status.REACHED, details[-1]
+    assert link_in_fruit(jaka, T_EE_CAM, record, scenario.fruit_radius_m) == ""
+    assert np.linalg.norm(record.final_fruit_cam_m - [0.0, 0.0, CFG.control.z_star_m]) < 0.003

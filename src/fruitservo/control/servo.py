@@ -34,7 +34,7 @@ from fruitservo.estimation.depth import laser_centre_depth, radius_depth
 from fruitservo.estimation.kalman import LaserDepthFilter, Refusal
 from fruitservo.estimation.size import FruitSize, measure_size
 from fruitservo.estimation.steadiness import FruitSteadiness
-from fruitservo.geometry import Array, rot_about, transform_point
+from fruitservo.geometry import Array, distance_to_path, rot_about, tilted_about, transform_point
 from fruitservo.robot.arm import Arm
 from fruitservo.robot.reach import Reach, goal_pose, view_pose
 
@@ -46,6 +46,8 @@ BEAM_INSIDE = 0.85  # a radius measurement wants the laser spot within this shar
 HOLD_EDGE_PX = 10.0  # the hold depth keeps the whole fruit this far inside the image
 HOLD_BAND_M = 0.03   # the hold starts counting this far before the hold depth
 VIEW_GLOBAL_STARTS = 6  # viewing poses are also searched from this many seeded starts over the joint range
+VIEW_TILT_RAD = math.radians(25.0)  # a measured fruit is also viewed along lines this far off its line of sight,
+VIEW_TILT_AZIMUTHS = 6  # tilted towards this many directions around it
 VIEW_MARGIN_PX = 60.0  # fast: the approach keeps the fruit's centre this far inside the image
 STALL_REST_M_S = 0.005  # converge: a stalled depth ends the approach only with the camera slower than this
 REST_WAIT_CYCLES = 10  # converge: the stop waits for the camera to come nearly to rest this many cycles at most (an
@@ -167,6 +169,18 @@ def _advance_joint_speeds(damped: DampedJacobian, axis_base: Array) -> Array:
     return damped.solve(np.concatenate([axis_base, np.zeros(3)])).qd_rad_s
 
 
+def _fruit_span(places: list[tuple[Array, float]]) -> list[tuple[Array, float]]:
+    """The fruit as spheres (centre, base frame, m; radius, m) wherever its size may put it on the line it was seen on:
+    its ``places`` (centre, radius) for some radii and, between each two, places so close (at most half the smaller
+    radius apart) that the spheres cover the cone the fruit's image spans."""
+    places = sorted(places, key=lambda place: place[1])
+    spheres = [places[0]]
+    for (a, r_a), (b, r_b) in zip(places, places[1:]):
+        steps = max(1, math.ceil(2.0 * float(np.linalg.norm(b - a)) / min(r_a, r_b)))
+        spheres += [(a + (b - a) * k / steps, r_a + (r_b - r_a) * k / steps) for k in range(1, steps + 1)]
+    return spheres
+
+
 def _seen_in_base(T_base_cam: Array, du_px: float, dv_px: float, z_m: float, f_px: float) -> Array:
     """The point seen at (du, dv) px from the principal point at depth ``z_m``, in the base frame, m."""
     return transform_point(T_base_cam, np.array([du_px * z_m / f_px, dv_px * z_m / f_px, z_m]))
@@ -203,6 +217,7 @@ class Servo:
         self._R_start: Array | None = None  # the camera's orientation when the pick began (the drift's reference)
         self._reach: Reach | None = None  # the reachability decision, taken at the first sighting
         self._reach_confirmed = False  # and checked again once the fruit's size is measured
+        self._reach_at_rest = False  # that check found no goal from the moving arm's pose: braking to search at rest
         self._fruit_base_m: Array | None = None  # fruit centre where it was last seen, base frame: dead reckoning
         self._seen_from_m: Array | None = None  # and the camera's place then
         self._move: JointMove | None = None  # the joint move to a viewing pose under way, if any
@@ -288,6 +303,8 @@ class Servo:
             self._end_move(t_s, T_base_cam)
         if self._replan_why:
             return self._replan(t_s, q, T_base_cam)
+        if self._reach_at_rest:
+            return self._search_reach_at_rest(t_s, q)
         cam = self.cfg.camera
         seen = None if observation is None else check_observation(observation, cam.width_px, cam.height_px, cam.f_px)
         cut = seen is not None and seen.ok and self._cut_by_arm(seen, t_s, q, T_base_cam)
@@ -332,14 +349,14 @@ class Servo:
             self._reach = Reach(False, f"the reachability search failed ({exc}): not moving")
         reposition = self.cfg.limits.reposition
         if not self._reach.reachable:
-            self._move = self._plan_reposition(seen, q, T_base_cam, 1) if reposition else None
+            self._move = self._plan_reposition(seen, q, T_base_cam, 1, anywhere=True) if reposition else None
             if self._move is None:
                 return (Status.BLOCKED if self._reach.elsewhere else Status.UNREACHABLE), self._reach.reason
             return None
         blocked = self._blocked_paths(q, seen, T_base_cam)
         every_size = len(blocked) == len(self.cfg.depth.plausible_radii_m)
         if blocked and reposition:
-            self._move = self._plan_reposition(seen, q, T_base_cam, 0 if len(blocked) == 1 else 1,
+            self._move = self._plan_reposition(seen, q, T_base_cam, 0 if len(blocked) == 1 else 1, len(blocked) > 1,
                                                measure=every_size and self.cfg.limits.measure_at_view)
         if self._move is None and every_size:  # whatever its size
             return Status.BLOCKED, blocked[0]
@@ -361,16 +378,16 @@ class Servo:
         return [(self._fruit_base(seen, T_base_cam, radius), radius) for radius in self.cfg.depth.plausible_radii_m]
 
     def _plan_reposition(self, seen: ObservationCheck | None, q: Array, T_base_cam: Array, tolerated: int,
-                         measure: bool = False) -> JointMove | None:
+                         anywhere: bool, measure: bool = False) -> JointMove | None:
         """A joint move to a viewing pose (``limits.reposition``) from which the servo's path gets to the goal
         (rehearsed for each plausible radius, failing for at most ``tolerated`` of them), or None when no
         candidate does. The candidates, nearest first: the camera on the fruit's line of sight at the
         standoff from its nearest plausible place (the fruit straight ahead whatever its size), as the
         goal's roll and turned half a turn, searched from the present pose and the goal pose; the goal
         pose backed off along its optical axis to that standoff (the servo's path from there is the
-        goal's); and only when none of those will do and the straight path is blocked, line-of-sight
-        poses searched from seeded starts over the whole joint range (other arm configurations: a long
-        joint move past whatever is around the arm). Within each group the first that fails for no
+        goal's); and only when none of those will do and the straight path is blocked (``anywhere``: for
+        more sizes than one, or for the fruit as measured), line-of-sight poses searched from seeded starts over the
+        whole joint range (other arm configurations: a long joint move past whatever is around the arm). Within each group the first that fails for no
         radius is taken, else the one that fails for fewest. With ``measure``, when none is within
         ``tolerated``, the candidate that fails for fewest radii (not all) is taken all the same, to be
         rehearsed again once the fruit is measured there."""
@@ -380,14 +397,14 @@ class Servo:
         chosen, q_view = None, None
         closest: tuple[int, JointMove, Array] | None = None  # the candidate that fails for fewest radii
         for group in (self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=True),
-                      self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=False) if tolerated else ()):
+                      self._viewing_poses(seen, q, T_base_cam, reach.q_goal_rad, nearby=False) if anywhere else ()):
             fewest = tolerated + 1
             for view in group:
                 if not view.reachable or view.q_goal_rad is None:
                     continue
                 move = plan_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, view.q_goal_rad, self._qd_max,
                                        lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3)
-                if move is None or self._move_leaves_workspace(move):
+                if move is None or self._move_leaves_workspace(move) or self._move_meets_fruit(move, seen, T_base_cam):
                     continue
                 failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
                 if closest is None or failures < closest[0]:
@@ -414,7 +431,10 @@ class Servo:
         """The candidate viewing poses of ``_plan_reposition``, searched one at a time as they are asked for:
         ``nearby``, from the present pose and the goal pose (and the goal pose backed off), else from seeded
         starts over the whole joint range. The line they look along: through the fruit's places for the smallest and
-        the largest plausible radius, or, once its size is measured, from the camera through its place."""
+        the largest plausible radius, or, once its size is measured, from the camera through its place and then (the
+        fruit's place known, it need not be seen along the line it was seen on) lines through it VIEW_TILT_RAD off that
+        one: the approach from another side, where the arm's links keep clear of the fruit or its joints of their
+        limits."""
         lim, length_scale = self.cfg.limits, self.cfg.singularity.length_scale
         places = sorted(self._candidate_places(seen, T_base_cam), key=lambda place: place[1])
         near, far = places[0][0], places[-1][0]
@@ -423,13 +443,16 @@ class Servo:
             far = near + MEASURED_LINE_M * line / np.linalg.norm(line)
         axis = (far - near) / np.linalg.norm(far - near)
         R_goal = (self.arm.T_base_ee(q_goal) @ self.T_ee_cam)[:3, :3]
+        tilts = [np.eye(3)] + (tilted_about(axis, VIEW_TILT_RAD, VIEW_TILT_AZIMUTHS) if len(places) == 1 else [])
         rng = np.random.default_rng(0)  # the same candidates for the same sighting: the decision is repeatable
         starts = [q, q_goal] if nearby else [rng.uniform(self.arm.limits.q_min_rad, self.arm.limits.q_max_rad)
                                              for _ in range(VIEW_GLOBAL_STARTS)]
-        for start in starts:
-            for roll in (0.0, math.pi):
-                yield view_pose(self.arm, self.T_ee_cam, [start], near, far, lim.reposition_standoff_m,
-                                rot_about(axis, roll) @ R_goal, lim.reach_margin_rad, lim.reach_min_sigma, length_scale)
+        for R_tilt in tilts:
+            for start in starts:
+                for roll in (0.0, math.pi):
+                    yield view_pose(self.arm, self.T_ee_cam, [start], near, near + R_tilt @ (far - near),
+                                    lim.reposition_standoff_m, rot_about(R_tilt @ axis, roll) @ R_tilt @ R_goal,
+                                    lim.reach_margin_rad, lim.reach_min_sigma, length_scale)
         if nearby:
             yield goal_pose(self.arm, self.T_ee_cam, q_goal, near, lim.reposition_standoff_m, lim.reach_margin_rad,
                             self.cfg.reach_drift_rad, lim.reach_min_sigma, length_scale)
@@ -499,20 +522,36 @@ class Servo:
         self._reach_confirmed = True
         return True
 
-    def _measured_out_of_reach(self, q: Array) -> str:
+    def _measured_out_of_reach(self, q: Array, restarts: bool = True) -> str:
         """Why the goal for the fruit where it is now measured to be (its size known) is out of reach even by the
         loosened bounds, or ''. The first sighting let the pick go if any plausible size put the goal in reach;
         a fruit at the edge of the arm's reach can turn out to be out of it once its size, and so its depth, is
-        measured, and the servo would go on to the edge and lose it there."""
+        measured, and the servo would go on to the edge and lose it there. Without ``restarts``, from the present
+        pose only (``goal_pose``): the search a cycle can afford while the arm moves."""
         assert self._fruit_base_m is not None
         lim = self.cfg.limits
         loose = goal_pose(self.arm, self.T_ee_cam, q, self._fruit_base_m, self.cfg.control.z_star_m,
                           REACH_LOOSENING * lim.reach_margin_rad, self.cfg.reach_drift_rad / REACH_LOOSENING,
-                          REACH_LOOSENING * lim.reach_min_sigma, self.cfg.singularity.length_scale)
+                          REACH_LOOSENING * lim.reach_min_sigma, self.cfg.singularity.length_scale, restarts)
         if loose.reachable or loose.elsewhere:
             return ""
         return (f"measured at {self.fruit_radius_m * 1000:.0f} mm radius, the fruit is out of reach: {loose.reason} "
                 "(stopped after moving)")
+
+    def _search_reach_at_rest(self, t_s: float, q: Array, record: dict | None = None) -> tuple[Array, Telemetry]:
+        """The search from the moving arm's pose found no goal for the fruit as measured: brake to rest, then
+        search from every start (``_measured_out_of_reach``; 0.3-1.0 s on the picks timed on a 2-core machine, many
+        control periods, during which a moving arm would go on unwatched on its last command) and end the pick out of
+        reach, or go on with it from rest."""
+        if np.any(self._qd):
+            return self._brake(t_s, Status.RUNNING, "the goal for the fruit as measured is not found from here: "
+                               "braking to search for it at rest", record)
+        self._reach_at_rest = False
+        why = self._measured_out_of_reach(q)
+        if why:
+            return self._brake(t_s, Status.UNREACHABLE, why, record)
+        return self._brake(t_s, Status.RUNNING, "the goal for the fruit as measured is in reach: on with the pick",
+                           record)
 
     def _path_to_recheck(self, obs: ObservationCheck | None, z_radius_m: float, z_laser_m: float | None) -> bool:
         """True once, on a pick the reach check let go, in the first cycle with the fruit seen, its size known
@@ -541,14 +580,16 @@ class Servo:
         return f"measured at {self.fruit_radius_m * 1000:.0f} mm radius{where}, {why}" if why else ""
 
     def _replan(self, t_s: float, q: Array, T_base_cam: Array, record: dict | None = None) -> tuple[Array, Telemetry]:
-        """The rest of the path fails for the fruit as measured (``_replan_why``): brake to rest, then look for a
-        viewing pose from there for the fruit as measured, as at the first sighting (its searches take as long as
-        there, and the arm is not to move on meanwhile), and move to it; none found: blocked, after moving."""
+        """The rest of the path fails for the fruit as measured, or a link would come to rest inside it
+        (``_replan_why``): brake to rest, then look for a viewing pose from there for the fruit as measured, as at the
+        first sighting but over the whole joint range and along lines tilted off its line of sight as well
+        (``_viewing_poses``; the searches take as long as there, and the arm is not to move on meanwhile), and move to
+        it; none found: blocked, after moving."""
         why = self._replan_why
         if np.any(self._qd):
             return self._brake(t_s, Status.RUNNING, f"{why}: braking to look for a viewing pose", record)
         self._replan_why = ""
-        self._move = self._plan_reposition(None, q, T_base_cam, 0)
+        self._move = self._plan_reposition(None, q, T_base_cam, 0, anywhere=True)
         if self._move is None:
             return self._brake(t_s, Status.BLOCKED, f"{why}, and no viewing pose gets there (stopped after moving)",
                                record)
@@ -556,8 +597,8 @@ class Servo:
 
     def _rehearse(self, q: Array, fruit_base_m: Array, radius_m: float) -> str:
         """Run this pick on the arm model first (point engine, ideal sensors, the fruit where it was first
-        seen): why its path would not get there (a joint limit, the fruit out of view, no arrival in time), or '' when
-        it does."""
+        seen): why its path would not get there (a joint limit, the fruit out of view, no arrival in time, one of the
+        arm's links into the fruit, the camera near the workspace's edge), or '' when it does."""
         from fruitservo.loop import run_trial
         from fruitservo.sim.point import PointSensorNoise, PointSim
 
@@ -572,6 +613,11 @@ class Servo:
             return f"the path to the goal would lose the fruit from view ({record.telemetry[-1].detail})"
         if rehearsal.status is Status.TIMEOUT:  # stuck: near a singular pose the arm can damp its motion to nothing
             return f"the path to the goal would not get there ({record.telemetry[-1].detail})"
+        # a folded arm's upper arm or forearm can stand where the fruit is while the camera sits at z* in front of it
+        fruit = [(fruit_base_m, radius_m + self.cfg.limits.fruit_clearance_m)]
+        link = next((name for q_k in record.q_rad if (name := self.arm.link_inside(q_k, fruit)) is not None), None)
+        if link is not None:
+            return f"the path to the goal would take {link} into the fruit"
         return self.leaves_workspace(T[:3, 3] for T in record.T_world_cam)  # the point engine's world is the base
 
     def leaves_workspace(self, cameras_m: Iterable[Array]) -> str:
@@ -589,6 +635,21 @@ class Servo:
     def _move_leaves_workspace(self, move: JointMove) -> str:
         """``leaves_workspace`` along a planned joint move, sampled every MOVE_SAMPLE_S."""
         return self.leaves_workspace((self.arm.T_base_ee(q) @ self.T_ee_cam)[:3, 3] for q, _ in move.samples(MOVE_SAMPLE_S))
+
+    def _move_meets_fruit(self, move: JointMove, seen: ObservationCheck | None, T_base_cam: Array) -> str:
+        """Where a planned joint move would take the camera (its path between the samples, every MOVE_SAMPLE_S) or a
+        link (at the samples) nearer than ``limits.fruit_clearance_m`` to the fruit wherever its size may put it
+        (``_fruit_span``), or '' when it keeps clear: a viewing pose on the far side of the fruit is reached past it,
+        not through it."""
+        clearance = self.cfg.limits.fruit_clearance_m
+        joints = [q for q, _ in move.samples(MOVE_SAMPLE_S)]
+        spheres = [(centre, radius + clearance) for centre, radius in
+                   _fruit_span(self._candidate_places(seen, T_base_cam))]
+        cameras = np.array([(self.arm.T_base_ee(q) @ self.T_ee_cam)[:3, 3] for q in joints])
+        if any(distance_to_path(centre, cameras) < radius for centre, radius in spheres):
+            return "the move would take the camera into the fruit"
+        link = next((name for q in joints if (name := self.arm.link_inside(q, spheres)) is not None), None)
+        return "" if link is None else f"the move would take {link} into the fruit"
 
     def _camera_speed(self, q: Array, qd: Array) -> float:
         """The camera's speed at joint angles ``q`` under joint speeds ``qd``, m/s."""
@@ -701,15 +762,12 @@ class Servo:
             v_z_radius_m_s=NAN if plan.v_z_radius_m_s is None else plan.v_z_radius_m_s,
             v_z_laser_m_s=NAN if plan.v_z_laser_m_s is None else plan.v_z_laser_m_s,
         )
-        if self._size_just_measured():
-            why = self._measured_out_of_reach(q)
-            if why:
-                return self._brake(t_s, Status.UNREACHABLE, why, record)
+        if self._size_just_measured() and self._measured_out_of_reach(q, restarts=False):
+            self._reach_at_rest = True
+            return self._search_reach_at_rest(t_s, q, record)
         if self._path_to_recheck(obs, z_radius, z_filtered):
             at_view, self._view_to_measure = self._view_to_measure, False
             why = self._measured_path_fails(q, at_view)
-            if why and at_view:
-                return self._brake(t_s, Status.BLOCKED, f"{why} (stopped after moving)", record)
             if why:
                 self._replan_why = why
                 return self._replan(t_s, q, T_base_cam, record)
@@ -778,6 +836,14 @@ class Servo:
             self._limiter.undo()
             return self._brake(t_s, Status.LIMIT, f"the camera cannot stop short of the fruit: braking after this command, "
                                f"it would come to rest {near_m * 1000:.0f} mm from its centre", record)
+        link = self._link_at_rest_in_fruit(rest)
+        if link is not None:
+            self._limiter.undo()
+            why = f"{link} would run into the fruit: braking after this command, it would come to rest inside it"
+            if self.cfg.limits.reposition:
+                self._replan_why = why
+                return self._replan(t_s, q, T_base_cam, record)
+            return self._brake(t_s, Status.BLOCKED, f"{why} (stopped after moving)", record)
         return qd.copy(), Telemetry(
             t_s, Status.RUNNING, detail, v_cam_m_s=tuple(v_cam), v_cam_cmd_m_s=tuple(R_base_cam.T @ (J[:3] @ qd)), qd_rad_s=tuple(qd),
             sigma_min=sol.sigma_min, lam=sol.lam, radius_m=self.fruit_radius_m, radius_sigma_m=self.fruit_radius_sigma_m,
@@ -1090,6 +1156,16 @@ class Servo:
             if rest < low or rest > high:
                 return k
         return None
+
+    def _link_at_rest_in_fruit(self, rest_rad: Array) -> str | None:
+        """Once the fruit's size is measured, the first of the arm's links that would come to rest (at ``rest_rad``,
+        ``_rest_joints``) inside the fruit where it was last seen, or None. The rehearsals keep the links
+        ``limits.fruit_clearance_m`` off the fruit on the servo's path; this holds on every cycle of the real one.
+        (Before the size is measured the fruit may be anywhere along its line of sight: guarding that whole stretch
+        stopped picks whose links kept clear of the fruit, 12 of 45 near the arm, and is left to the rehearsals.)"""
+        if self._fruit_base_m is None or not self._size_known():
+            return None
+        return self.arm.link_inside(rest_rad, [(self._fruit_base_m, self.fruit_radius_m)])
 
     def _rest_too_near_the_fruit(self, rest_rad: Array) -> float | None:
         """Where the camera would come to rest braking after the command about to be sent (at ``rest_rad``): its

@@ -51,9 +51,11 @@ class Reach:
 
 def goal_pose(
     arm: Arm, T_ee_cam: Array, q_start_rad: Array, fruit_base_m: Array, z_star_m: float, margin_rad: float,
-    max_drift_rad: float, min_sigma: float, length_scale: float,
+    max_drift_rad: float, min_sigma: float, length_scale: float, restarts: bool = True,
 ) -> Reach:
-    """Joint angles that put ``fruit_base_m`` at (0, 0, z*) in the camera frame, or why none does."""
+    """Joint angles that put ``fruit_base_m`` at (0, 0, z*) in the camera frame, or why none does. Without
+    ``restarts`` only the search from the start pose runs (one search of at most IK_ITERATIONS steps: what a servo can
+    afford in a cycle while the arm moves); a goal it does not find may still be found from the other starts."""
     lim = arm.limits
     lo, hi = lim.q_min_rad + margin_rad, lim.q_max_rad - margin_rad
     q0 = np.asarray(q_start_rad, dtype=float)
@@ -67,9 +69,10 @@ def goal_pose(
                             f"farther from than {reach_m:.3f} m: no joint angles put the fruit on the optical axis at z*")
     R_start = T0[:3, :3]
     rng = np.random.default_rng(0)  # the same seeds for every call: the decision is repeatable
-    near = [q0] + [np.clip(q0 + rng.uniform(-1, 1, q0.size) * IK_RESTART_SPREAD_RAD, lo, hi) for _ in range(IK_RESTARTS)]
+    near = [q0] + [np.clip(q0 + rng.uniform(-1, 1, q0.size) * IK_RESTART_SPREAD_RAD, lo, hi)
+                   for _ in range(IK_RESTARTS if restarts else 0)]
     found = _first_goal(arm, T_ee_cam, near, fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad, min_sigma, length_scale)
-    if found.reachable:
+    if found.reachable or not restarts:
         return found
     anywhere = [rng.uniform(lo, hi) for _ in range(IK_GLOBAL_STARTS)]
     other = _first_goal(arm, T_ee_cam, anywhere, fruit_base_m, z_star_m, lo, hi, R_start, max_drift_rad, min_sigma,
