@@ -185,15 +185,21 @@ def test_a_pick_blocked_for_most_plausible_sizes_moves_to_measure_the_fruit_and_
 MEASURED_AGAIN_TRIAL = 888  # a wide pick (campaign seed 0, fast) whose path fails for the fruit as measured at the view
 
 
-def test_a_pick_moved_to_measure_the_fruit_whose_path_fails_from_there_moves_on_to_another_viewing_pose(jaka):
+def test_a_pick_moved_to_measure_the_fruit_whose_path_fails_from_there_moves_on_to_another_viewing_pose(jaka,
+                                                                                                    monkeypatch):
     """The other outcome of ``limits.measure_at_view``: at the viewing pose the fruit is measured (37 mm here) and the
     rehearsal from there fails for it as well. The servo brakes to rest and searches again from there for the fruit
-    as measured (lines tilted off its line of sight among the candidates): a second joint move, and the fruit is
-    reached (it used to stop there, blocked)."""
+    as measured: a second joint move, to a pose looking along a line tilted off the fruit's line of sight (on that
+    line no pose gets there), and the fruit is reached (it used to stop there, blocked)."""
+    from fruitservo.control import servo as servo_module
     from fruitservo.experiments.campaign import trial_seed
     from fruitservo.metrics import link_in_fruit
 
     fast = from_dict({"control": {"method": "fast"}}, CFG)
+    with monkeypatch.context() as untilted:  # viewing poses on the fruit's line of sight only: none gets there
+        untilted.setattr(servo_module, "VIEW_TILT_AZIMUTHS", 0)
+        servo, record, _ = _run(jaka, fast, trial_seed(0, MEASURED_AGAIN_TRIAL))
+        assert servo.status is Status.BLOCKED and "from the viewing pose" in record.telemetry[-1].detail
     servo, record, scenario = _run(jaka, fast, trial_seed(0, MEASURED_AGAIN_TRIAL))
     stages = [t.stage for t in record.telemetry]
     moves = sum(1 for a, b in zip([None, *stages], stages) if b is Stage.REPOSITION and a is not Stage.REPOSITION)
