@@ -91,7 +91,6 @@ def distance_to_path(p: ArrayLike, path: ArrayLike) -> float:
     return float(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
 
 
-
 def rot_about(axis: ArrayLike, angle_rad: float) -> Array:
     """Rotation by ``angle_rad`` about the unit vector ``axis`` (SO(3) exponential, Pinocchio's exp3)."""
     import pinocchio as pin
@@ -108,4 +107,3 @@ def tilted_about(axis: ArrayLike, tilt_rad: float, azimuths: int) -> list[Array]
     v = np.cross(a, u)
     return [rot_about(math.cos(phi) * u + math.sin(phi) * v, tilt_rad)
             for phi in np.linspace(0.0, 2.0 * math.pi, azimuths, endpoint=False)]
-

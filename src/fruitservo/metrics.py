@@ -130,4 +130,3 @@ def link_in_fruit(arm: Arm, T_ee_cam: Array, record: TrialRecord, radius_m: floa
         if link is not None:
             return link
     return ""
-
