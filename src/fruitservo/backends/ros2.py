@@ -175,16 +175,18 @@ class FruitservoNode(Node):
 
     def brake_to_rest(self, why: str) -> None:
         """Latch a stop and publish decelerating commands at the control period until the arm is at rest,
-        then a zero command: what the node leaves on the controller's topic when it exits. The loop's
-        clock is advanced by the period slept (the node's own clock may be simulated and stopped)."""
+        then a zero command: what the node leaves on the controller's topic when it exits. The first is
+        stamped now (the servo brakes over the time since its last command, however short: stamped a
+        period ahead, it braked one period's worth a millisecond after that command), and the loop's clock
+        is then advanced by the period slept (the node's own clock may be simulated and stopped)."""
         self.loop.stop(why)
         now, period = self.now_s(), self.cfg.control.period_s
         for _ in range(1000):
             if not self.safety.output.any():
                 break
-            now += period
             self._publish(self.loop.cycle(Inputs(now)).command_rad_s)
             time.sleep(period)
+            now += period
         self._publish(np.zeros(self.arm.n_joints))
 
     # --- inputs -----------------------------------------------------------------------------------
