@@ -73,16 +73,9 @@ def skew(w: ArrayLike) -> Array:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def distance_to_segment(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> float:
-    """Distance from the point ``p`` to the segment ``a``-``b`` (any dimension, the points' unit)."""
-    p, a, b = (np.asarray(x, dtype=float) for x in (p, a, b))
-    ab = b - a
-    t = float(np.clip((p - a) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0))
-    return float(np.linalg.norm(p - (a + t * ab)))
-
-
 def distance_to_path(p: ArrayLike, path: ArrayLike) -> float:
-    """Distance from the point ``p`` to the polyline through the rows of ``path`` (N x d, N >= 1; the points' unit)."""
+    """Distance from the point ``p`` to the polyline through the rows of ``path`` (N x d, N >= 1, any dimension d; the
+    points' unit): to a segment ``a``-``b``, ``distance_to_path(p, [a, b])``."""
     p, path = np.asarray(p, dtype=float), np.atleast_2d(np.asarray(path, dtype=float))
     if len(path) == 1:
         return float(np.linalg.norm(p - path[0]))

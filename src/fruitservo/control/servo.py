@@ -387,8 +387,8 @@ class Servo:
         pose backed off along its optical axis to that standoff (the servo's path from there is the
         goal's); and only when none of those will do and the straight path is blocked (``anywhere``: for
         more sizes than one, or for the fruit as measured), line-of-sight poses searched from seeded starts over the
-        whole joint range (other arm configurations: a long joint move past whatever is around the arm). Within each group the first that fails for no
-        radius is taken, else the one that fails for fewest. With ``measure``, when none is within
+        whole joint range (other arm configurations: a long joint move past whatever is around the arm). Within each
+        group the first that fails for no radius is taken, else the one that fails for fewest. With ``measure``, when none is within
         ``tolerated``, the candidate that fails for fewest radii (not all) is taken all the same, to be
         rehearsed again once the fruit is measured there."""
         lim, reach = self.cfg.limits, self._reach
@@ -404,7 +404,7 @@ class Servo:
                     continue
                 move = plan_joint_move(q, self._qd, self._limiter.state.qdd_rad_s2, view.q_goal_rad, self._qd_max,
                                        lim.joint_accel_rad_s2, lim.joint_jerk_rad_s3)
-                if move is None or self._move_leaves_workspace(move) or self._move_meets_fruit(move, seen, T_base_cam):
+                if move is None or self._move_fails(move, seen, T_base_cam):
                     continue
                 failures = len(self._blocked_paths(view.q_goal_rad, seen, T_base_cam))
                 if closest is None or failures < closest[0]:
@@ -600,6 +600,7 @@ class Servo:
         seen): why its path would not get there (a joint limit, the fruit out of view, no arrival in time, one of the
         arm's links into the fruit, the camera near the workspace's edge), or '' when it does."""
         from fruitservo.loop import run_trial
+        from fruitservo.metrics import link_in_fruit
         from fruitservo.sim.point import PointSensorNoise, PointSim
 
         cfg = from_dict({"limits": {"reach_check": False}}, self.cfg)
@@ -614,9 +615,8 @@ class Servo:
         if rehearsal.status is Status.TIMEOUT:  # stuck: near a singular pose the arm can damp its motion to nothing
             return f"the path to the goal would not get there ({record.telemetry[-1].detail})"
         # a folded arm's upper arm or forearm can stand where the fruit is while the camera sits at z* in front of it
-        fruit = [(fruit_base_m, radius_m + self.cfg.limits.fruit_clearance_m)]
-        link = next((name for q_k in record.q_rad if (name := self.arm.link_inside(q_k, fruit)) is not None), None)
-        if link is not None:
+        link = link_in_fruit(self.arm, self.T_ee_cam, record, radius_m + self.cfg.limits.fruit_clearance_m)
+        if link:
             return f"the path to the goal would take {link} into the fruit"
         return self.leaves_workspace(T[:3, 3] for T in record.T_world_cam)  # the point engine's world is the base
 
@@ -632,20 +632,18 @@ class Servo:
                         f"{margin:g} m of the workspace's edge")
         return ""
 
-    def _move_leaves_workspace(self, move: JointMove) -> str:
-        """``leaves_workspace`` along a planned joint move, sampled every MOVE_SAMPLE_S."""
-        return self.leaves_workspace((self.arm.T_base_ee(q) @ self.T_ee_cam)[:3, 3] for q, _ in move.samples(MOVE_SAMPLE_S))
-
-    def _move_meets_fruit(self, move: JointMove, seen: ObservationCheck | None, T_base_cam: Array) -> str:
-        """Where a planned joint move would take the camera (its path between the samples, every MOVE_SAMPLE_S) or a
-        link (at the samples) nearer than ``limits.fruit_clearance_m`` to the fruit wherever its size may put it
-        (``_fruit_span``), or '' when it keeps clear: a viewing pose on the far side of the fruit is reached past it,
-        not through it."""
-        clearance = self.cfg.limits.fruit_clearance_m
+    def _move_fails(self, move: JointMove, seen: ObservationCheck | None, T_base_cam: Array) -> str:
+        """Why a planned joint move, sampled every MOVE_SAMPLE_S, is not to be taken, or '': it takes the camera near
+        the workspace's edge (``leaves_workspace``), or the camera (its path between the samples) or a link (at the
+        samples) nearer than ``limits.fruit_clearance_m`` to the fruit wherever its size may put it (``_fruit_span``):
+        a viewing pose on the far side of the fruit is reached past it, not through it."""
         joints = [q for q, _ in move.samples(MOVE_SAMPLE_S)]
+        cameras = np.array([(self.arm.T_base_ee(q) @ self.T_ee_cam)[:3, 3] for q in joints])
+        if why := self.leaves_workspace(cameras):
+            return why
+        clearance = self.cfg.limits.fruit_clearance_m
         spheres = [(centre, radius + clearance) for centre, radius in
                    _fruit_span(self._candidate_places(seen, T_base_cam))]
-        cameras = np.array([(self.arm.T_base_ee(q) @ self.T_ee_cam)[:3, 3] for q in joints])
         if any(distance_to_path(centre, cameras) < radius for centre, radius in spheres):
             return "the move would take the camera into the fruit"
         link = next((name for q in joints if (name := self.arm.link_inside(q, spheres)) is not None), None)
@@ -1162,7 +1160,8 @@ class Servo:
         ``_rest_joints``) inside the fruit where it was last seen, or None. The rehearsals keep the links
         ``limits.fruit_clearance_m`` off the fruit on the servo's path; this holds on every cycle of the real one.
         (Before the size is measured the fruit may be anywhere along its line of sight: guarding that whole stretch
-        stopped picks whose links kept clear of the fruit, 12 of 45 near the arm, and is left to the rehearsals.)"""
+        stopped picks whose links kept clear of the fruit, 13 of 45 picks near the arm reached with it against 25
+        without, and is left to the rehearsals.)"""
         if self._fruit_base_m is None or not self._size_known():
             return None
         return self.arm.link_inside(rest_rad, [(self._fruit_base_m, self.fruit_radius_m)])

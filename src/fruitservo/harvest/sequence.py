@@ -36,7 +36,7 @@ from fruitservo.control.limiter import JointLimiter
 from fruitservo.control.reposition import JointMove, plan_joint_move
 from fruitservo.control.servo import Servo, Status
 from fruitservo.estimation.depth import radius_depth
-from fruitservo.geometry import Array, distance_to_segment, invert_T, make_T, transform_point
+from fruitservo.geometry import Array, distance_to_path, invert_T, make_T, transform_point
 from fruitservo.harvest.planner import plan_path, segment_clear
 from fruitservo.harvest.scene import FINGER_CLOSED_RAD
 from fruitservo.harvest.world import HarvestSim
@@ -315,7 +315,7 @@ class HarvestCell:
             return None
         a, b = (np.array([cam.u0_px + cam.f_px * e[0] / e[2], cam.v0_px + cam.f_px * e[1] / e[2]]) for e in ends)
         circles = self.loop.perception.circles(frame.image)  # type: ignore[union-attr]
-        best = min(circles, key=lambda c: distance_to_segment((c.u_px, c.v_px), a, b), default=None)
+        best = min(circles, key=lambda c: distance_to_path((c.u_px, c.v_px), [a, b]), default=None)
         return None if best is None else (best.u_px, best.v_px)
 
     def sightings(self) -> list[Sighting]:

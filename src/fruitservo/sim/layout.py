@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fruitservo.geometry import Array, distance_to_segment, transform_point
+from fruitservo.geometry import Array, distance_to_path, transform_point
 
 @dataclass(frozen=True, slots=True)
 class AppleSpec:
@@ -104,7 +104,7 @@ def tree_layout(
         anchor = apples[int(rng.integers(len(apples)))].stem_top_m
         pos = anchor + rng.normal(0, [0.09, 0.09, 0.06])
         half = (float(rng.uniform(0.03, 0.045)), float(rng.uniform(0.015, 0.022)), 0.0015)
-        clear = distance_to_segment(pos, cam_pos, target_m) > target_radius_m + half[0] + 0.04
+        clear = distance_to_path(pos, [cam_pos, target_m]) > target_radius_m + half[0] + 0.04
         if clear and all(np.linalg.norm(pos - a.centre_m) > a.radius_m + half[0] for a in apples):
             leaves.append(LeafSpec(_xyz(pos), half, _xyz(rng.uniform(-1.5, 1.5, 3)),
                                    leaf_colour(rng)))
